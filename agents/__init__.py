@@ -1,0 +1,1 @@
+"""Learned agents for transport_v0 (PPO with one shared policy)."""

@@ -1,0 +1,327 @@
+"""Task configuration: one frozen dataclass, validated on construction.
+
+A scenario file is a JSON object whose keys are ``TransportConfig`` fields. Angles are
+in degrees here, at the user's edge; everything inside the package is in radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from transport_env.errors import (
+    ConfigError,
+    check_choice,
+    check_finite,
+    check_int_range,
+    check_positive,
+    check_range,
+)
+from transport_env.robot import RobotSpec
+
+MIN_ROBOTS = 2
+MAX_ROBOTS = 32
+PAYLOAD_SHAPES = ("disk", "rectangle", "polygon")
+LAYOUTS = ("even", "random", "explicit")
+MAX_TARGET_SPEED = 0.5
+"""m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
+
+
+@dataclass(frozen=True)
+class Placement:
+    """One robot's explicit initial placement.
+
+    Attributes:
+        grasp_point: (x, y) of the grasp on the payload boundary, in the payload's
+            geometric frame, m.
+        arm_angle_deg: arm angle phi relative to the robot's heading, deg.
+        heading_deg: the robot's heading in the world frame, deg.
+    """
+
+    grasp_point: tuple[float, float]
+    arm_angle_deg: float
+    heading_deg: float
+
+    def __post_init__(self) -> None:
+        if len(self.grasp_point) != 2:
+            raise ConfigError("placements[].grasp_point must be [x, y]")
+        for v in self.grasp_point:
+            check_finite("placements[].grasp_point", v)
+        check_finite("placements[].arm_angle_deg", self.arm_angle_deg)
+        check_finite("placements[].heading_deg", self.heading_deg)
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the named reward terms (see ``transport_env.task``).
+
+    Attributes:
+        speed: weight of the payload speed-tracking term.
+        direction: weight of the payload direction-tracking term.
+        yaw_rate: weight of the payload yaw-rate penalty.
+        effort: weight of the mean squared normalised action penalty.
+        arm_limit: weight of the penalty for arms near their joint limit.
+        speed_scale: speed error, as a fraction of the target speed, at which the
+            tracking terms have fallen to exp(-1).
+        arm_margin: fraction of the arm range beyond which the arm-limit penalty
+            starts.
+    """
+
+    speed: float = 1.0
+    direction: float = 1.0
+    yaw_rate: float = 1.0
+    effort: float = 0.05
+    arm_limit: float = 0.5
+    speed_scale: float = 0.25
+    arm_margin: float = 0.8
+
+    def __post_init__(self) -> None:
+        for name in ("speed", "direction", "yaw_rate", "effort", "arm_limit"):
+            check_range(f"reward.{name}", getattr(self, name), 0.0, math.inf)
+        check_positive("reward.speed_scale", self.speed_scale)
+        check_range("reward.arm_margin", self.arm_margin, 0.0, 0.99)
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """Everything that defines a transport task. Validated on construction.
+
+    Attributes:
+        n_robots: number of robots N, in [2, 32].
+        payload_shape: "disk", "rectangle" or "polygon".
+        payload_size: disk radius (m); [length, width] of a rectangle (m); or a
+            convex polygon's vertex list [[x, y], ...] (m), about its own origin.
+        payload_mass: payload mass, kg; at most ``robot.payload_capacity * n_robots``.
+        payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
+        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m.
+            The controller never sees it.
+        target_speed: desired payload speed v_des, m/s, in [0, 0.5].
+        target_heading_deg: desired direction of transport gamma in the world
+            frame, deg.
+        layout: "even", "random" (seeded by ``reset(seed=...)``) or "explicit".
+        placements: per-robot ``Placement``s; required for, and only for,
+            ``layout="explicit"``.
+        duration_s: episode length; the episode is truncated after it, s.
+        control_dt: control period, s; a multiple of ``physics_dt``, at most 0.01
+            (the adaptive controller chatters at 0.02).
+        physics_dt: MuJoCo time step, s.
+        obs_noise: scale of Gaussian sensor noise; 1.0 gives the standard deviations
+            in ``transport_env.observation.OBS_NOISE_STD``; 0 disables noise.
+        grasp_enabled: attach the arms to the payload. False leaves the robots free
+            (used to test kinematics and dynamics); the payload is then not built.
+        tip_angle_deg: a robot tilted further than this from upright has tipped
+            over and ends the episode, deg.
+        payload_drop_m: the episode ends if the payload falls this far below its
+            initial height, m.
+        robot: the robot design, ``RobotSpec``.
+        reward: reward weights, ``RewardWeights``.
+    """
+
+    n_robots: int = 8
+    payload_shape: str = "disk"
+    payload_size: Any = 0.5
+    payload_mass: float = 1.0
+    payload_inertia: float = 0.33
+    payload_com_offset: tuple[float, float] = (0.0, 0.0)
+    target_speed: float = 0.2
+    target_heading_deg: float = 30.0
+    layout: str = "random"
+    placements: tuple[Placement, ...] | None = None
+    duration_s: float = 30.0
+    control_dt: float = 0.01
+    physics_dt: float = 0.002
+    obs_noise: float = 0.0
+    grasp_enabled: bool = True
+    tip_angle_deg: float = 30.0
+    payload_drop_m: float = 0.05
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    reward: RewardWeights = field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        check_int_range("n_robots", self.n_robots, MIN_ROBOTS, MAX_ROBOTS)
+        check_choice("payload_shape", self.payload_shape, PAYLOAD_SHAPES)
+        object.__setattr__(self, "payload_size", _normalise_size(self.payload_shape, self.payload_size))
+        check_positive("payload_mass", self.payload_mass)
+        capacity = self.robot.payload_capacity * self.n_robots
+        if self.payload_mass > capacity + 1e-12:
+            raise ConfigError(
+                f"payload_mass must be in (0, {capacity:g}] kg for n_robots={self.n_robots} "
+                f"(robot.payload_capacity = {self.robot.payload_capacity} kg per robot), "
+                f"got {self.payload_mass!r}"
+            )
+        check_positive("payload_inertia", self.payload_inertia)
+        offset = _float_tuple("payload_com_offset", self.payload_com_offset, 2)
+        object.__setattr__(self, "payload_com_offset", offset)
+        check_range("target_speed", self.target_speed, 0.0, MAX_TARGET_SPEED)
+        check_finite("target_heading_deg", self.target_heading_deg)
+        check_choice("layout", self.layout, LAYOUTS)
+        self._check_placements()
+        check_range("physics_dt", self.physics_dt, 1e-4, 0.005)
+        check_range("control_dt", self.control_dt, self.physics_dt, 0.01)
+        ratio = self.control_dt / self.physics_dt
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(
+                f"control_dt must be a whole multiple of physics_dt={self.physics_dt}, "
+                f"got {self.control_dt}"
+            )
+        check_range("duration_s", self.duration_s, self.control_dt, 1e5)
+        check_range("obs_noise", self.obs_noise, 0.0, 100.0)
+        if not isinstance(self.grasp_enabled, bool):
+            raise ConfigError(f"grasp_enabled must be true or false, got {self.grasp_enabled!r}")
+        check_range("tip_angle_deg", self.tip_angle_deg, 1.0, 90.0)
+        check_positive("payload_drop_m", self.payload_drop_m)
+        if not isinstance(self.robot, RobotSpec):
+            raise ConfigError("robot must be a RobotSpec")
+        if not isinstance(self.reward, RewardWeights):
+            raise ConfigError("reward must be a RewardWeights")
+
+    def _check_placements(self) -> None:
+        if self.layout != "explicit":
+            if self.placements is not None:
+                raise ConfigError("placements are only accepted with layout='explicit'")
+            return
+        if self.placements is None:
+            raise ConfigError("layout='explicit' needs placements, one per robot")
+        placements = tuple(
+            p if isinstance(p, Placement) else Placement(**_as_placement_kwargs(p))
+            for p in self.placements
+        )
+        if len(placements) != self.n_robots:
+            raise ConfigError(
+                f"placements must have n_robots={self.n_robots} entries, got {len(placements)}"
+            )
+        limit = self.robot.arm_limit_deg
+        for i, p in enumerate(placements):
+            check_range(f"placements[{i}].arm_angle_deg", p.arm_angle_deg, -limit, limit)
+        object.__setattr__(self, "placements", placements)
+
+    # Derived quantities, in SI and radians.
+    @property
+    def target_heading(self) -> float:
+        """gamma, rad."""
+        return math.radians(self.target_heading_deg)
+
+    @property
+    def frame_skip(self) -> int:
+        """Physics steps per control step."""
+        return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def max_steps(self) -> int:
+        """Control steps per episode before truncation."""
+        return int(round(self.duration_s / self.control_dt))
+
+    def replace(self, **changes: Any) -> TransportConfig:
+        """A copy with some fields changed, validated again."""
+        return dataclasses.replace(self, **changes)
+
+    # JSON round trip.
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TransportConfig:
+        """Build from a plain dict (a parsed scenario file); unknown keys are an error."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"a scenario must be a JSON object, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown config key(s) {unknown}; allowed keys: {sorted(known)}")
+        kwargs = dict(data)
+        if isinstance(kwargs.get("robot"), dict):
+            kwargs["robot"] = _nested(RobotSpec, kwargs["robot"], "robot")
+        if isinstance(kwargs.get("reward"), dict):
+            kwargs["reward"] = _nested(RewardWeights, kwargs["reward"], "reward")
+        if kwargs.get("placements") is not None:
+            kwargs["placements"] = tuple(
+                Placement(**_as_placement_kwargs(p)) for p in kwargs["placements"]
+            )
+        for key in ("payload_com_offset",):
+            if isinstance(kwargs.get(key), list):
+                kwargs[key] = tuple(kwargs[key])
+        return cls(**kwargs)
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> TransportConfig:
+        """Load a scenario file: a JSON object of ``TransportConfig`` fields."""
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+        return cls.from_dict(data)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict that ``from_dict`` turns back into an equal config."""
+        return dataclasses.asdict(self)
+
+
+def _nested(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"unknown {prefix} key(s) {unknown}; allowed keys: {sorted(known)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+def _as_placement_kwargs(p: Any) -> dict[str, Any]:
+    if isinstance(p, Placement):
+        return dataclasses.asdict(p)
+    if not isinstance(p, dict):
+        raise ConfigError(f"each placement must be an object, got {p!r}")
+    allowed = {"grasp_point", "arm_angle_deg", "heading_deg"}
+    unknown = sorted(set(p) - allowed)
+    missing = sorted(allowed - set(p))
+    if unknown or missing:
+        raise ConfigError(
+            f"placement keys must be {sorted(allowed)}; unknown {unknown}, missing {missing}"
+        )
+    return {**p, "grasp_point": tuple(p["grasp_point"])}
+
+
+def _float_tuple(name: str, value: Any, n: int) -> tuple[float, ...]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise ConfigError(f"{name} must be a list of {n} numbers, got {value!r}") from None
+    if len(items) != n:
+        raise ConfigError(f"{name} must be a list of {n} numbers, got {value!r}")
+    return tuple(check_finite(name, v) for v in items)
+
+
+def _normalise_size(shape: str, size: Any) -> Any:
+    if shape == "disk":
+        return check_range("payload_size", size, 0.05, 5.0)
+    if shape == "rectangle":
+        length, width = _float_tuple("payload_size", size, 2)
+        check_range("payload_size[0] (length)", length, 0.05, 10.0)
+        check_range("payload_size[1] (width)", width, 0.05, 10.0)
+        return (length, width)
+    try:
+        vertices = tuple(_float_tuple("payload_size[]", v, 2) for v in size)
+    except TypeError:
+        raise ConfigError(
+            f"payload_size for a polygon must be a list of [x, y] vertices, got {size!r}"
+        ) from None
+    if len(vertices) < 3:
+        raise ConfigError(f"payload_size for a polygon needs at least 3 vertices, got {len(vertices)}")
+    return _convex_ccw(vertices)
+
+
+def _convex_ccw(vertices: tuple[tuple[float, ...], ...]) -> tuple[tuple[float, float], ...]:
+    """Return the vertices counter-clockwise; reject a non-convex or degenerate polygon."""
+    n = len(vertices)
+    area2 = sum(
+        vertices[i][0] * vertices[(i + 1) % n][1] - vertices[(i + 1) % n][0] * vertices[i][1]
+        for i in range(n)
+    )
+    if abs(area2) < 1e-6:
+        raise ConfigError("payload_size polygon has (near) zero area")
+    ordered = vertices if area2 > 0 else tuple(reversed(vertices))
+    for i in range(n):
+        a, b, c = ordered[i], ordered[(i + 1) % n], ordered[(i + 2) % n]
+        cross = (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0])
+        if cross <= 0:
+            raise ConfigError("payload_size polygon must be strictly convex")
+    return tuple((float(x), float(y)) for x, y in ordered)

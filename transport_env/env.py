@@ -1,0 +1,381 @@
+"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v0``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from transport_env import task
+from transport_env.config import TransportConfig
+from transport_env.errors import ActionError
+from transport_env.layout import Layout, make_layout
+from transport_env.observation import build_observations, observation_space
+from transport_env.physics import TransportPhysics
+
+RANDOM_LAYOUT_TRIES = 100
+"""A random layout is redrawn until no two robots touch, at most this often."""
+
+ACTION_FIELDS: tuple[str, ...] = ("right_wheel_torque", "left_wheel_torque", "arm_torque")
+"""Names of the action entries, each in [-1, 1] times its motor's torque limit."""
+
+
+@dataclass(frozen=True)
+class GlobalState:
+    """Global quantities for critics and metrics; never part of an observation.
+
+    Attributes (world frame, SI):
+        time_s: simulated time.
+        payload_position: (3,) payload centre of mass.
+        payload_yaw: payload yaw, rad.
+        payload_velocity: (2,) planar CoM velocity.
+        payload_yaw_rate: rad/s.
+        robot_positions: (N, 2) core centres.
+        robot_headings: (N,) rad.
+        grasp_forces: (N, 3) force each grasp applies to the payload, N.
+    """
+
+    time_s: float
+    payload_position: np.ndarray
+    payload_yaw: float
+    payload_velocity: np.ndarray
+    payload_yaw_rate: float
+    robot_positions: np.ndarray
+    robot_headings: np.ndarray
+    grasp_forces: np.ndarray
+
+    def flat(self) -> np.ndarray:
+        """The layout of ``TransportEnv.state()``; see ``state_fields``."""
+        return np.concatenate([
+            self.payload_position,
+            [self.payload_yaw],
+            self.payload_velocity,
+            [self.payload_yaw_rate],
+            self.robot_positions.ravel(),
+            self.robot_headings,
+            self.grasp_forces.ravel(),
+        ]).astype(np.float32)
+
+
+def state_fields(n: int) -> tuple[str, ...]:
+    """Names of the entries of ``state()`` for N robots."""
+    names = ["payload_x", "payload_y", "payload_z", "payload_yaw", "payload_vx", "payload_vy",
+             "payload_yaw_rate"]
+    names += [f"robot_{i}_{c}" for i in range(n) for c in ("x", "y")]
+    names += [f"robot_{i}_heading" for i in range(n)]
+    names += [f"grasp_{i}_f{c}" for i in range(n) for c in ("x", "y", "z")]
+    return tuple(names)
+
+
+class TransportEnv(ParallelEnv):
+    """N differential-drive robots with 1-DOF arms carry one payload (MuJoCo).
+
+    ## Description
+    Each robot point-grasps the payload's boundary with the tip of its arm (a MuJoCo
+    ``connect`` constraint: a ball joint). The wheels roll on the floor through friction
+    contacts; four passive frictionless casters keep the core level. The payload is a
+    free body held at grasp height by the robots alone. The team must move the payload
+    at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
+    communication and no knowledge of the payload or of N. This is the system of
+    Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
+    Compatible with Holonomic Constraints".
+
+    ## Observation space (per agent, ``Box(7,)``, float32; names in ``OBS_FIELDS``)
+    | idx | field         | meaning                                         | range          | unit  |
+    |-----|---------------|-------------------------------------------------|----------------|-------|
+    | 0   | cos_heading   | cos(theta - gamma), heading vs target direction | [-1, 1]        | 1     |
+    | 1   | sin_heading   | sin(theta - gamma)                              | [-1, 1]        | 1     |
+    | 2   | yaw_rate      | theta_dot of the core                           | [-20, 20]      | rad/s |
+    | 3   | forward_speed | xi_dot, core velocity along its heading         | [-3, 3]        | m/s   |
+    | 4   | arm_angle     | phi, arm angle relative to the heading          | [-81, 81] deg  | rad   |
+    | 5   | arm_rate      | phi_dot                                         | [-50, 50]      | rad/s |
+    | 6   | target_speed  | v_des                                           | [0, 0.5]       | m/s   |
+
+    Values are clipped to the bounds. With ``obs_noise > 0`` Gaussian noise with the
+    standard deviations in ``observation.OBS_NOISE_STD`` (times ``obs_noise``) is
+    added to the measured fields. Nothing about the payload, other robots or N is
+    observed.
+
+    ## Action space (per agent, ``Box(-1, 1, (3,))``, float32; names in ``ACTION_FIELDS``)
+    | idx | field              | torque at +-1                     | unit |
+    |-----|--------------------|-----------------------------------|------|
+    | 0   | right_wheel_torque | ``robot.wheel_torque_limit`` (0.04) | N m  |
+    | 1   | left_wheel_torque  | ``robot.wheel_torque_limit`` (0.04) | N m  |
+    | 2   | arm_torque         | ``robot.arm_torque_limit`` (0.15)   | N m  |
+
+    Out-of-range actions are clipped to [-1, 1]. An action that is not 3 finite
+    numbers raises ``ActionError``. A live agent missing from the action dict applies
+    zero torque.
+
+    ## Reward (shared team reward, the same for every agent)
+    ``reward = speed + direction + yaw_rate + effort + arm_limit``; the terms are
+    returned in ``infos[agent]["reward_terms"]`` and their weights live in
+    ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
+    speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
+    along-track and cross-track velocity error, each at most its weight), a payload
+    yaw-rate penalty, an effort penalty, and a penalty on arms near their limit.
+
+    ## Episode end
+    Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
+    tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
+    ``payload_drop_m`` below its start height), ``"unstable"`` (non-finite state,
+    MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
+    ``unstable`` ending the last finite observation is returned: no NaN is ever
+    observed. Truncation: after ``duration_s`` of simulated time. Either way every
+    agent finishes at once.
+
+    ## Arguments
+    ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
+    ``TransportConfig`` fields; given with ``config`` they override it.
+    ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
+
+    ## Global state
+    ``state()`` is a flat float32 vector named by ``state_fields(N)`` (payload pose
+    and velocity, robot poses, grasp forces); ``global_state()`` returns the same as a
+    ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
+
+    ## Version history
+    * v0: initial release.
+    """
+
+    metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,
+                "is_parallelizable": True}
+
+    def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
+                 **fields: Any):
+        config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = config
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / config.control_dt)}
+        self.physics = TransportPhysics(config)
+        self.possible_agents = [f"robot_{i}" for i in range(config.n_robots)]
+        self.agents: list[str] = []
+        self._agent_index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._obs_space = observation_space(config)
+        self._action_spaces = {
+            a: spaces.Box(-1.0, 1.0, (len(ACTION_FIELDS),), dtype=np.float32)
+            for a in self.possible_agents
+        }
+        self._observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (len(state_fields(config.n_robots)),),
+                                      dtype=np.float32)
+        self._rng = np.random.default_rng()
+        self._renderer = None
+        self._step_count = 0
+        self._last_obs: np.ndarray | None = None
+        self.layout: Layout | None = None
+
+    # --------------------------------------------------------------- PettingZoo API
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.physics.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.physics.data
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        # Spaces are built once in __init__: the same object comes back every call.
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._place_robots()
+        self.agents = list(self.possible_agents)
+        self._step_count = 0
+        self._bad_acc = self.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+        obs = self._observe()
+        info = {"reward_terms": dict.fromkeys(task.REWARD_TERMS, 0.0), "termination_reason": None}
+        return self._per_agent(obs), {a: info for a in self.agents}
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        act = self._action_array(actions)
+        phys = self.physics
+        phys.set_controls(act)
+        phys.step(self.config.frame_skip)
+        self._step_count += 1
+
+        bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+        finite = phys.is_finite()
+        max_vel = float(np.abs(phys.data.qvel).max()) if finite else math.inf
+        drop = 0.0
+        if self.config.grasp_enabled and finite:
+            drop = phys.payload_initial_height - float(phys.data.xpos[phys.payload_body][2])
+        proprio = phys.proprioception() if finite else None
+        reason = task.termination_reason(
+            finite, max_vel, bad_acc - self._bad_acc, proprio[5] if finite else np.zeros(1),
+            drop, self.config,
+        )
+        self._bad_acc = bad_acc
+        if reason == task.UNSTABLE:
+            obs = self._last_obs
+            terms = dict.fromkeys(task.REWARD_TERMS, 0.0)
+        else:
+            obs = self._observe(proprio)
+            terms = self._reward_terms(act, proprio[3])
+        reward = task.sum_terms(terms)
+        terminated = reason is not None
+        truncated = not terminated and self._step_count >= self.config.max_steps
+        info = {"reward_terms": terms, "termination_reason": reason}
+        agents = self.agents
+        result = (
+            self._per_agent(obs),
+            dict.fromkeys(agents, reward),
+            dict.fromkeys(agents, terminated),
+            dict.fromkeys(agents, truncated),
+            {a: info for a in agents},
+        )
+        if terminated or truncated:
+            self.agents = []
+        return result
+
+    def state(self) -> np.ndarray:
+        return self.global_state().flat()
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from transport_env.rendering import FrameRenderer
+
+            self._renderer = FrameRenderer(self.model)
+        return self._renderer.render(self.data)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Observations of the current MuJoCo state, e.g. after editing ``data`` by hand
+        and calling ``mujoco.mj_forward``. Noise, if configured, is drawn afresh."""
+        return dict(zip(self.possible_agents, self._observe(), strict=True))
+
+    # --------------------------------------------------------------- global quantities
+    def global_state(self) -> GlobalState:
+        p = self.physics
+        n = self.config.n_robots
+        if self.config.grasp_enabled:
+            com = p.payload_com()
+            yaw = p.payload_yaw()
+            vel = p.payload_com_velocity()[:2]
+            yaw_rate = float(p.payload_angular_velocity()[2])
+            forces = p.grasp_forces()
+        else:
+            com, yaw, vel, yaw_rate, forces = np.zeros(3), 0.0, np.zeros(2), 0.0, np.zeros((n, 3))
+        return GlobalState(
+            time_s=float(p.data.time),
+            payload_position=com,
+            payload_yaw=yaw,
+            payload_velocity=vel,
+            payload_yaw_rate=yaw_rate,
+            robot_positions=p.core_positions()[:, :2],
+            robot_headings=p.headings(),
+            grasp_forces=forces,
+        )
+
+    @property
+    def target_heading(self) -> float:
+        """gamma, rad: the direction every robot is told to transport along."""
+        return self.config.target_heading
+
+    @property
+    def target_speed(self) -> float:
+        """v_des, m/s."""
+        return self.config.target_speed
+
+    # --------------------------------------------------------------- internals
+    def _place_robots(self) -> None:
+        """Draw a layout whose robots do not touch; MuJoCo's collision check decides."""
+        tries = RANDOM_LAYOUT_TRIES if self.config.layout == "random" else 1
+        for _ in range(tries):
+            self.layout = make_layout(self.config, self._rng)
+            self.physics.reset(self.layout)
+            contacts = self.physics.robot_contacts()
+            if not contacts:
+                return
+        raise_overlap(self.config, contacts)
+
+    def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        # All agents live and finish together, so agents == possible_agents here.
+        return dict(zip(self.agents, obs, strict=True))
+
+    def _observe(self, proprio: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
+        heading, yaw_rate, speed, arm, arm_rate, _ = proprio or self.physics.proprioception()
+        obs = build_observations(
+            heading_rel=heading - self.target_heading,
+            yaw_rate=yaw_rate,
+            forward_speed=speed,
+            arm_angle=arm,
+            arm_rate=arm_rate,
+            target_speed=self.target_speed,
+            space=self._obs_space,
+            noise_scale=self.config.obs_noise,
+            rng=self._rng,
+        )
+        self._last_obs = obs
+        return obs
+
+    def _reward_terms(self, act: np.ndarray, arm_angles: np.ndarray) -> dict[str, float]:
+        if self.config.grasp_enabled:
+            v, w = self.physics.payload_motion()
+            motion = task.PayloadMotion(v[:2], float(w[2]))
+        else:
+            motion = task.PayloadMotion(np.zeros(2), 0.0)
+        return task.reward_terms(
+            motion, self.target_speed, self.target_heading, act, arm_angles,
+            self.config.robot.arm_limit, self.config.reward,
+        )
+
+    def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
+        n_fields = len(ACTION_FIELDS)
+        if len(actions) == len(self.possible_agents) and all(
+            a == b for a, b in zip(actions, self.possible_agents, strict=True)
+        ):
+            # Fast path: every agent, in order (what training loops send).
+            try:
+                act = np.array(list(actions.values()), dtype=float)
+            except ValueError:
+                act = None
+            if act is not None and act.shape == (len(actions), n_fields) and np.isfinite(act).all():
+                np.clip(act, -1.0, 1.0, out=act)
+                return act
+        act = np.zeros((self.config.n_robots, n_fields))
+        for agent, a in actions.items():
+            i = self._agent_index.get(agent)
+            if i is None:
+                raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+            arr = np.asarray(a, dtype=float)
+            if arr.shape != (n_fields,):
+                raise ActionError(
+                    f"action for {agent} must have shape ({n_fields},) "
+                    f"({', '.join(ACTION_FIELDS)}), got shape {arr.shape}"
+                )
+            if not np.isfinite(arr).all():
+                raise ActionError(f"action for {agent} must be finite, got {arr.tolist()}")
+            act[i] = arr
+        np.clip(act, -1.0, 1.0, out=act)
+        return act
+
+
+def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:
+    from transport_env.errors import ConfigError
+
+    pairs = ", ".join(f"robot_{a}/robot_{b}" for a, b in contacts[:4])
+    raise ConfigError(
+        f"layout={config.layout!r} puts robots in contact ({pairs}) for n_robots={config.n_robots}; "
+        f"the payload boundary is too short for them: increase payload_size or lower n_robots"
+    )

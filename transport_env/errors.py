@@ -1,0 +1,52 @@
+"""Error types and the small validators that produce their messages."""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range; the message names the field."""
+
+
+class ActionError(ValueError):
+    """An action is malformed (wrong shape, NaN or inf); the message names the agent."""
+
+
+def check_finite(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def check_range(name: str, value: object, low: float, high: float) -> float:
+    """Check ``low <= value <= high`` and finiteness; ``high`` may be inf."""
+    v = check_finite(name, value)
+    if not low <= v <= high:
+        raise ConfigError(f"{name} must be in [{low}, {high}], got {value!r}")
+    return v
+
+
+def check_positive(name: str, value: object) -> float:
+    v = check_finite(name, value)
+    if v <= 0.0:
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
+    return v
+
+
+def check_int_range(name: str, value: object, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    if not low <= int(value) <= high:
+        raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ConfigError(f"{name} must be one of {list(choices)}, got {value!r}")
+    return str(value)

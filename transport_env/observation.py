@@ -1,0 +1,103 @@
+"""The per-agent observation: a robot's own proprioception and the target speed.
+
+Every field is named in ``OBS_FIELDS``; code reads fields by name through ``OBS_INDEX``
+or ``obs_field(obs, name)``, never by a literal slice. Nothing about the payload, the
+other robots or N is in here, and the length is the same for every N.
+"""
+
+from __future__ import annotations
+
+import math
+from types import MappingProxyType
+
+import numpy as np
+from gymnasium import spaces
+
+from transport_env.config import MAX_TARGET_SPEED, TransportConfig
+
+OBS_FIELDS: tuple[str, ...] = (
+    "cos_heading",
+    "sin_heading",
+    "yaw_rate",
+    "forward_speed",
+    "arm_angle",
+    "arm_rate",
+    "target_speed",
+)
+"""Names of the observation entries, in order. Heading is relative to the target
+direction, so the target direction itself needs no entry."""
+
+OBS_INDEX = MappingProxyType({name: i for i, name in enumerate(OBS_FIELDS)})
+
+OBS_UNITS = MappingProxyType({
+    "cos_heading": "1",
+    "sin_heading": "1",
+    "yaw_rate": "rad/s",
+    "forward_speed": "m/s",
+    "arm_angle": "rad",
+    "arm_rate": "rad/s",
+    "target_speed": "m/s",
+})
+
+MAX_YAW_RATE = 20.0
+"""rad/s. Observations are clipped to the Box bounds; a robot turning faster than this
+is far outside any transport task."""
+MAX_FORWARD_SPEED = 3.0
+"""m/s."""
+MAX_ARM_RATE = 50.0
+"""rad/s."""
+
+OBS_NOISE_STD = MappingProxyType({
+    "heading": math.radians(1.0),
+    "yaw_rate": 0.02,
+    "forward_speed": 0.005,
+    "arm_angle": math.radians(0.5),
+    "arm_rate": 0.02,
+})
+"""Standard deviations of the sensor noise at ``obs_noise = 1``: heading (rad, added to
+the angle before cos/sin), yaw rate (rad/s), forward speed (m/s), arm angle (rad), arm
+rate (rad/s). The target speed is a command, not a measurement, and is never noisy."""
+
+
+def observation_space(config: TransportConfig) -> spaces.Box:
+    arm = config.robot.arm_limit
+    low = np.array([-1, -1, -MAX_YAW_RATE, -MAX_FORWARD_SPEED, -arm, -MAX_ARM_RATE, 0.0])
+    high = np.array([1, 1, MAX_YAW_RATE, MAX_FORWARD_SPEED, arm, MAX_ARM_RATE, MAX_TARGET_SPEED])
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+def build_observations(
+    heading_rel: np.ndarray,
+    yaw_rate: np.ndarray,
+    forward_speed: np.ndarray,
+    arm_angle: np.ndarray,
+    arm_rate: np.ndarray,
+    target_speed: float,
+    space: spaces.Box,
+    noise_scale: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(N, len(OBS_FIELDS)) float32 observations, noisy if asked, clipped to ``space``."""
+    n = heading_rel.shape[0]
+    if noise_scale > 0.0:
+        std = OBS_NOISE_STD
+        heading_rel = heading_rel + noise_scale * std["heading"] * rng.standard_normal(n)
+        yaw_rate = yaw_rate + noise_scale * std["yaw_rate"] * rng.standard_normal(n)
+        forward_speed = forward_speed + noise_scale * std["forward_speed"] * rng.standard_normal(n)
+        arm_angle = arm_angle + noise_scale * std["arm_angle"] * rng.standard_normal(n)
+        arm_rate = arm_rate + noise_scale * std["arm_rate"] * rng.standard_normal(n)
+    obs = np.empty((n, len(OBS_FIELDS)))
+    obs[:, OBS_INDEX["cos_heading"]] = np.cos(heading_rel)
+    obs[:, OBS_INDEX["sin_heading"]] = np.sin(heading_rel)
+    obs[:, OBS_INDEX["yaw_rate"]] = yaw_rate
+    obs[:, OBS_INDEX["forward_speed"]] = forward_speed
+    obs[:, OBS_INDEX["arm_angle"]] = arm_angle
+    obs[:, OBS_INDEX["arm_rate"]] = arm_rate
+    obs[:, OBS_INDEX["target_speed"]] = target_speed
+    np.clip(obs, space.low, space.high, out=obs)
+    return obs.astype(np.float32)
+
+
+def obs_field(obs: np.ndarray, name: str) -> np.ndarray:
+    """The named field of one observation (shape (7,)) or a batch (shape (..., 7))."""
+    return obs[..., OBS_INDEX[name]]

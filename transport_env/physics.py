@@ -1,0 +1,262 @@
+"""Named, vectorised access to the transport scene's MuJoCo state.
+
+Every id is looked up by name once, at construction; every per-robot quantity comes
+back as a numpy array over robots. This layer knows MuJoCo, not the task.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from transport_env.config import TransportConfig
+from transport_env.layout import Layout
+from transport_env.scene import build_model, yaw_quat
+
+_FREE_QPOS = 7
+_FREE_DOF = 6
+
+
+class TransportPhysics:
+    """The compiled model and its data, with named accessors.
+
+    Attributes:
+        model, data: the ``MjModel`` and ``MjData``.
+        n: number of robots.
+    """
+
+    def __init__(self, config: TransportConfig):
+        self.config = config
+        self.model = build_model(config)
+        self.data = mujoco.MjData(self.model)
+        self.n = config.n_robots
+        self.grasp_enabled = config.grasp_enabled
+        m = self.model
+
+        def jid(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+        def bid(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+
+        def aid(name: str) -> int:
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+        robots = range(self.n)
+        self.core_body = np.array([bid(f"robot_{i}") for i in robots])
+        roots = [jid(f"robot_{i}_root") for i in robots]
+        self.root_qpos = np.array([m.jnt_qposadr[j] for j in roots])
+        self.root_dof = np.array([m.jnt_dofadr[j] for j in roots])
+        arms = [jid(f"robot_{i}_arm") for i in robots]
+        self.arm_qpos = np.array([m.jnt_qposadr[j] for j in arms])
+        self.arm_dof = np.array([m.jnt_dofadr[j] for j in arms])
+        self.wheel_dof = np.array(
+            [[m.jnt_dofadr[jid(f"robot_{i}_wheel_{s}")] for s in ("right", "left")] for i in robots]
+        )
+        self.wheel_qpos = np.array(
+            [[m.jnt_qposadr[jid(f"robot_{i}_wheel_{s}")] for s in ("right", "left")] for i in robots]
+        )
+        self.actuators = np.array(
+            [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
+        )
+        self.grasp_site = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"robot_{i}_grasp") for i in robots]
+        )
+        # Indices gathered once so that every accessor is one fancy-index.
+        self._root_qpos_idx = self.root_qpos[:, None] + np.arange(_FREE_QPOS)
+        self._root_lin_idx = self.root_dof[:, None] + np.arange(3)
+        self._root_ang_idx = self.root_dof[:, None] + np.arange(3, 6)
+        robot_geoms = np.full(m.ngeom, -1)
+        for i, body in enumerate(self.core_body):
+            robot_geoms[self._subtree_geoms(body)] = i
+        self.geom_robot = robot_geoms
+
+        if self.grasp_enabled:
+            self.payload_body = bid("payload")
+            pj = jid("payload_root")
+            self.payload_qpos = int(m.jnt_qposadr[pj])
+            self.payload_dof = int(m.jnt_dofadr[pj])
+            self.payload_site = np.array(
+                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"payload_grasp_{i}") for i in robots]
+            )
+            self.grasp_eq = np.array(
+                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp_{i}") for i in robots]
+            )
+            # The sites are compiled at the payload origin, so MuJoCo marks them as
+            # sharing the body frame and would ignore the site_pos set at reset.
+            m.site_sameframe[self.payload_site] = 0
+            self._eq_row_of = np.full(m.neq, -1)
+            self._eq_row_of[self.grasp_eq] = np.arange(self.n)
+            self.payload_initial_height = float(config.robot.grasp_height)
+
+    def _subtree_geoms(self, body: int) -> np.ndarray:
+        m = self.model
+        bodies = [b for b in range(m.nbody) if self._is_descendant(b, body)]
+        return np.flatnonzero(np.isin(m.geom_bodyid, bodies))
+
+    def _is_descendant(self, b: int, ancestor: int) -> bool:
+        while b > 0:
+            if b == ancestor:
+                return True
+            b = self.model.body_parentid[b]
+        return False
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, layout: Layout) -> None:
+        """Put every robot at its placement, the payload at the origin, all at rest."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        r = self.config.robot.wheel_radius
+        for i in range(self.n):
+            x, y = layout.core_positions[i]
+            d.qpos[self._root_qpos_idx[i]] = np.concatenate([[x, y, r], yaw_quat(layout.headings[i])])
+        d.qpos[self.arm_qpos] = layout.arm_angles
+        if self.grasp_enabled:
+            d.qpos[self.payload_qpos : self.payload_qpos + _FREE_QPOS] = [
+                0.0, 0.0, self.payload_initial_height, 1.0, 0.0, 0.0, 0.0,
+            ]
+            # The grasp sites live on the payload; moving them is what makes one
+            # compiled model serve every layout.
+            m.site_pos[self.payload_site, :2] = layout.grasp_points
+            m.site_pos[self.payload_site, 2] = 0.0
+        mujoco.mj_forward(m, d)
+
+    # ------------------------------------------------------------------ act
+    def set_controls(self, normalised: np.ndarray) -> None:
+        """Set all motors from an (N, 3) array in [-1, 1]: right wheel, left wheel, arm."""
+        self.data.ctrl[self.actuators] = normalised
+
+    def step(self, nstep: int) -> None:
+        mujoco.mj_step(self.model, self.data, nstep)
+
+    # ------------------------------------------------------------------ robots
+    def proprioception(self) -> tuple[np.ndarray, ...]:
+        """(heading, yaw rate, forward speed, arm angle, arm rate, uprightness), each (N,).
+
+        One gather of the core frames serves all of them; this is the per-step path.
+        """
+        d = self.data
+        r = d.xmat[self.core_body]
+        heading = np.arctan2(r[:, 3], r[:, 0])
+        v = d.qvel[self._root_lin_idx]
+        w_local = d.qvel[self._root_ang_idx]
+        forward = v[:, 0] * r[:, 0] + v[:, 1] * r[:, 3] + v[:, 2] * r[:, 6]
+        yaw_rate = w_local[:, 0] * r[:, 6] + w_local[:, 1] * r[:, 7] + w_local[:, 2] * r[:, 8]
+        return heading, yaw_rate, forward, d.qpos[self.arm_qpos], d.qvel[self.arm_dof], r[:, 8]
+
+    def _core_xmat(self) -> np.ndarray:
+        return self.data.xmat[self.core_body]
+
+    def headings(self) -> np.ndarray:
+        """Yaw theta of each core's x axis in the world frame, rad."""
+        r = self._core_xmat()
+        return np.arctan2(r[:, 3], r[:, 0])
+
+    def uprightness(self) -> np.ndarray:
+        """Cosine of each core's tilt from upright (1 = level)."""
+        return self._core_xmat()[:, 8].copy()
+
+    def core_positions(self) -> np.ndarray:
+        """(N, 3) core origins in the world frame, m."""
+        return self.data.xpos[self.core_body].copy()
+
+    def forward_speeds(self) -> np.ndarray:
+        """xi_dot: velocity of each core centre along its own heading, m/s."""
+        r = self._core_xmat()
+        v = self.data.qvel[self._root_lin_idx]
+        return np.einsum("ij,ij->i", v, r[:, [0, 3, 6]])
+
+    def yaw_rates(self) -> np.ndarray:
+        """theta_dot: world-z angular velocity of each core, rad/s."""
+        r = self._core_xmat()
+        w_local = self.data.qvel[self._root_ang_idx]  # free-joint angular velocity is in the body frame
+        return np.einsum("ij,ij->i", w_local, r[:, 6:9])
+
+    def arm_angles(self) -> np.ndarray:
+        """phi, rad."""
+        return self.data.qpos[self.arm_qpos].copy()
+
+    def arm_rates(self) -> np.ndarray:
+        """phi_dot, rad/s."""
+        return self.data.qvel[self.arm_dof].copy()
+
+    def wheel_rates(self) -> np.ndarray:
+        """(N, 2) wheel angular velocities (right, left), rad/s."""
+        return self.data.qvel[self.wheel_dof].copy()
+
+    # ------------------------------------------------------------------ payload
+    def payload_com(self) -> np.ndarray:
+        """World position of the payload's centre of mass, m."""
+        return self.data.xipos[self.payload_body].copy()
+
+    def payload_yaw(self) -> float:
+        r = self.data.xmat[self.payload_body]
+        return float(np.arctan2(r[3], r[0]))
+
+    def payload_uprightness(self) -> float:
+        return float(self.data.xmat[self.payload_body][8])
+
+    def payload_angular_velocity(self) -> np.ndarray:
+        """World-frame angular velocity of the payload, rad/s."""
+        r = self.data.xmat[self.payload_body].reshape(3, 3)
+        w_local = self.data.qvel[self.payload_dof + 3 : self.payload_dof + 6]
+        return r @ w_local
+
+    def payload_com_velocity(self) -> np.ndarray:
+        """World-frame velocity of the payload's centre of mass, m/s."""
+        return self.payload_motion()[0]
+
+    def payload_motion(self) -> tuple[np.ndarray, np.ndarray]:
+        """(CoM velocity, angular velocity) of the payload, world frame."""
+        d = self.data
+        w = self.payload_angular_velocity()
+        v = d.qvel[self.payload_dof : self.payload_dof + 3]
+        r = d.xipos[self.payload_body] - d.xpos[self.payload_body]
+        # v + w x r, written out: np.cross costs more than the rest of a step's reward.
+        v_com = np.array([
+            v[0] + w[1] * r[2] - w[2] * r[1],
+            v[1] + w[2] * r[0] - w[0] * r[2],
+            v[2] + w[0] * r[1] - w[1] * r[0],
+        ])
+        return v_com, w
+
+    def grasp_forces(self) -> np.ndarray:
+        """(N, 3) constraint force of each grasp, world frame, N.
+
+        Read from the ``efc_force`` rows of each ``connect`` equality. MuJoCo's rows
+        act on site1 (the arm tip); the payload receives the opposite, which is what is
+        returned here, so at rest the z components add up to the payload's weight.
+        """
+        d = self.data
+        nefc = d.nefc
+        forces = np.zeros((self.n, 3))
+        rows = np.flatnonzero(d.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+        if rows.size:
+            robot = self._eq_row_of[d.efc_id[rows]]
+            keep = robot >= 0
+            rows, robot = rows[keep], robot[keep]
+            forces[robot, np.arange(rows.size) % 3] = -d.efc_force[rows]
+        return forces
+
+    def grasp_residuals(self) -> np.ndarray:
+        """(N,) distance between each arm tip and its grasp point, m."""
+        d = self.data
+        return np.linalg.norm(d.site_xpos[self.grasp_site] - d.site_xpos[self.payload_site], axis=1)
+
+    # ------------------------------------------------------------------ health
+    def robot_contacts(self) -> list[tuple[int, int]]:
+        """Pairs of robots whose geoms are in contact."""
+        d = self.data
+        pairs = set()
+        for k in range(d.ncon):
+            a, b = self.geom_robot[d.contact.geom1[k]], self.geom_robot[d.contact.geom2[k]]
+            if a >= 0 and b >= 0 and a != b:
+                pairs.add((min(a, b), max(a, b)))
+        return sorted(pairs)
+
+    def is_finite(self) -> bool:
+        d = self.data
+        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+
+    def warning_count(self, warning: mujoco.mjtWarning) -> int:
+        return int(self.data.warning[warning].number)

@@ -1,0 +1,139 @@
+"""The robot's geometry, masses and motor limits, in one place.
+
+The robot is Pheeno-class: a small differential-drive core with one revolute arm
+about its vertical axis (Wilson et al., RA-L 2016, ref. [1] of the paper). Pheeno's
+published footprint is about 12.7 cm across; this robot is larger (16 x 16 cm
+footprint, 1.14 kg) so that it can carry a real share of the payload's weight on its
+arm tip without tipping (see ``RobotSpec.payload_capacity``). Every number below is a
+design choice stated in SI units, not a measurement of a physical Pheeno.
+
+How the design was sized: a robot tips when the moment of the load it holds, about
+the edge of its support polygon, beats the moment of its own weight. The load is the
+payload share hanging 0.10 m out (vertical) plus the horizontal grasp force a
+neighbour's full wheel torque can push through the payload (up to ~2.7 N), acting at
+grasp height. A low grasp (8 cm), a wide track (15 cm), casters 7 cm fore and aft and
+a 1 kg core keep the worst tilt under 10 deg with 0.4 kg per robot while every motor
+switches between full forward and full reverse torque at random
+(``tests/test_carrying.py``); the earlier 0.12 m grasp height and 0.7 kg core tipped
+in that test.
+
+Frames. The core body's origin is the midpoint between the wheel centres, at axle
+height. Its x axis is the heading (forward), z is up. The arm pivot is on the core's
+vertical axis; the arm angle phi is measured from the core's x axis about z, so
+phi = 0 points the arm straight ahead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from transport_env.errors import ConfigError, check_positive, check_range
+
+GRAVITY = 9.81
+"""Standard gravity used by the scene, m/s^2."""
+
+ARM_SAFE_FRACTION = 0.9
+"""The arm's range is this fraction of +-90 deg: +-90 deg is singular for the controller
+(cos(phi) appears in a denominator of the paper's manifold, eq. 20)."""
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Geometry, inertia and actuation of one robot. All values SI.
+
+    Attributes:
+        wheel_radius: rolling radius ``r`` of each drive wheel, m.
+        half_track: lateral distance ``b`` from the core's centre to each wheel's
+            contact point, m. The full wheel separation is ``2*half_track``. (The
+            paper's eq. (1) uses ``b`` for the full separation, eqs. (38), (41) for the
+            half; this name leaves no doubt.)
+        wheel_mass: mass of one wheel, kg.
+        wheel_width: visual width of a wheel, m. The wheel touches the floor at a
+            single point (its collision shape is a sphere), so the width is cosmetic.
+        core_mass: mass of the core body (chassis, battery, electronics), kg.
+        chassis_half_size: half-extents (x, y, z) of the chassis box, m.
+        chassis_height_offset: height of the chassis box centre above the axle, m.
+        caster_radius: radius of the four passive ball casters, m.
+        caster_offset: (x, y) of the casters from the core centre, m; the four casters
+            sit at (+-x, +-y).
+        arm_length: distance ``l`` from the arm pivot to the grasp point, m.
+        arm_mass: mass of the arm link, kg; a uniform rod, so its centre of mass is
+            at ``arm_length/2``.
+        grasp_height: height of the arm and the grasp points above the floor, m.
+        arm_limit_deg: arm joint range, +-deg. Default ``0.9*90``.
+        wheel_torque_limit: torque limit of each wheel motor, N m.
+        arm_torque_limit: torque limit of the arm motor, N m.
+        wheel_damping: viscous friction of each wheel axle, N m s/rad.
+        arm_damping: viscous friction of the arm joint, N m s/rad.
+        wheel_friction: sliding friction coefficient of the tyres on the floor.
+        payload_capacity: payload mass per robot the design carries without tipping,
+            kg. Measured by ``tests/test_carrying.py`` with zero action for 60 s and
+            under full-torque manoeuvres; the config refuses heavier payloads.
+    """
+
+    wheel_radius: float = 0.03
+    half_track: float = 0.075
+    wheel_mass: float = 0.04
+    wheel_width: float = 0.015
+    core_mass: float = 1.0
+    chassis_half_size: tuple[float, float, float] = (0.08, 0.06, 0.02)
+    chassis_height_offset: float = 0.01
+    caster_radius: float = 0.01
+    caster_offset: tuple[float, float] = (0.07, 0.05)
+    arm_length: float = 0.10
+    arm_mass: float = 0.06
+    grasp_height: float = 0.08
+    arm_limit_deg: float = ARM_SAFE_FRACTION * 90.0
+    wheel_torque_limit: float = 0.04
+    arm_torque_limit: float = 0.15
+    wheel_damping: float = 0.002
+    arm_damping: float = 0.01
+    wheel_friction: float = 1.0
+    payload_capacity: float = 0.4
+
+    def __post_init__(self) -> None:
+        for name in (
+            "wheel_radius", "half_track", "wheel_mass", "wheel_width", "core_mass",
+            "caster_radius", "arm_length", "arm_mass", "wheel_torque_limit",
+            "arm_torque_limit", "wheel_friction", "payload_capacity",
+        ):
+            check_positive(f"robot.{name}", getattr(self, name))
+        for name in ("wheel_damping", "arm_damping"):
+            check_range(f"robot.{name}", getattr(self, name), 0.0, math.inf)
+        check_range("robot.arm_limit_deg", self.arm_limit_deg, 1.0, 89.0)
+        if len(self.chassis_half_size) != 3:
+            raise ConfigError("robot.chassis_half_size must have 3 entries (x, y, z)")
+        for v in self.chassis_half_size:
+            check_positive("robot.chassis_half_size", v)
+        if len(self.caster_offset) != 2:
+            raise ConfigError("robot.caster_offset must have 2 entries (x, y)")
+        if self.grasp_height <= self.wheel_radius + self.chassis_height_offset:
+            raise ConfigError(
+                f"robot.grasp_height must be above the chassis centre "
+                f"({self.wheel_radius + self.chassis_height_offset:.3f} m), "
+                f"got {self.grasp_height}"
+            )
+
+    @property
+    def arm_limit(self) -> float:
+        """Arm joint limit, rad."""
+        return math.radians(self.arm_limit_deg)
+
+    @property
+    def arm_com(self) -> float:
+        """Distance from the arm pivot to the arm's centre of mass, m."""
+        return 0.5 * self.arm_length
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of one robot: core, two wheels and arm, kg."""
+        return self.core_mass + 2.0 * self.wheel_mass + self.arm_mass
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of a circle about the core centre that covers the chassis and wheels."""
+        hx, hy, _ = self.chassis_half_size
+        y = max(hy, self.half_track + 0.5 * self.wheel_width)
+        x = max(hx, self.wheel_radius)
+        return math.hypot(x, y)

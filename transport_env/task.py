@@ -1,0 +1,100 @@
+"""Task logic: the team reward's named terms and the reasons an episode ends.
+
+Pure functions of measured quantities and the config; nothing here touches MuJoCo.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from transport_env.config import RewardWeights, TransportConfig
+
+REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "arm_limit")
+"""Names of the reward terms, in the order they are summed."""
+
+MIN_SPEED_SCALE = 0.05
+"""m/s. Floor of the tracking kernel's width, so a zero target speed stays well posed."""
+
+# Named reasons an episode terminates early.
+TIP_OVER = "tip_over"
+PAYLOAD_DROP = "payload_drop"
+UNSTABLE = "unstable"
+TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE)
+
+UNSTABLE_SPEED = 50.0
+"""m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion."""
+
+
+@dataclass(frozen=True)
+class PayloadMotion:
+    """Planar payload motion, world frame, SI."""
+
+    velocity: np.ndarray  # (2,) CoM velocity
+    yaw_rate: float
+
+
+def target_direction(heading: float) -> np.ndarray:
+    return np.array([math.cos(heading), math.sin(heading)])
+
+
+def reward_terms(
+    motion: PayloadMotion,
+    target_speed: float,
+    target_heading: float,
+    actions: np.ndarray,
+    arm_angles: np.ndarray,
+    arm_limit: float,
+    weights: RewardWeights,
+) -> dict[str, float]:
+    """The team reward's terms; the reward is their sum, in ``REWARD_TERMS`` order.
+
+    With u the target direction, v the payload CoM velocity, sigma =
+    speed_scale * max(v_des, 0.05):
+        speed     =  w_s * exp(-((v.u - v_des) / sigma)^2)
+        direction =  w_d * exp(-((v x u) / sigma)^2)          (lateral velocity)
+        yaw_rate  = -w_y * omega_z^2
+        effort    = -w_e * mean(a^2)                           (a: clipped actions)
+        arm_limit = -w_a * mean(clip((|phi|/phi_max - m) / (1 - m), 0, 1)^2)
+    """
+    u = target_direction(target_heading)
+    v = motion.velocity
+    along = float(v[0] * u[0] + v[1] * u[1])
+    lateral = float(u[0] * v[1] - u[1] * v[0])
+    sigma = weights.speed_scale * max(target_speed, MIN_SPEED_SCALE)
+    margin = weights.arm_margin
+    excess = np.clip((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0, 1.0)
+    return {
+        "speed": weights.speed * math.exp(-(((along - target_speed) / sigma) ** 2)),
+        "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)),
+        "yaw_rate": -weights.yaw_rate * motion.yaw_rate**2,
+        "effort": -weights.effort * float(np.vdot(actions, actions)) / actions.size,
+        "arm_limit": -weights.arm_limit * float(np.vdot(excess, excess)) / excess.size,
+    }
+
+
+def sum_terms(terms: dict[str, float]) -> float:
+    total = 0.0
+    for name in REWARD_TERMS:
+        total += terms[name]
+    return total
+
+
+def termination_reason(
+    finite: bool,
+    max_abs_velocity: float,
+    new_bad_acc_warnings: int,
+    robot_uprightness: np.ndarray,
+    payload_height_drop: float,
+    config: TransportConfig,
+) -> str | None:
+    """The named reason the episode must end now, or None."""
+    if not finite or new_bad_acc_warnings > 0 or max_abs_velocity > UNSTABLE_SPEED:
+        return UNSTABLE
+    if float(np.min(robot_uprightness)) < math.cos(math.radians(config.tip_angle_deg)):
+        return TIP_OVER
+    if config.grasp_enabled and payload_height_drop > config.payload_drop_m:
+        return PAYLOAD_DROP
+    return None
