@@ -1,0 +1,92 @@
+"""Bad input gets a clear error naming the field and the allowed range."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import transport_env
+from transport_env import ActionError, ConfigError, TransportConfig
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"n_robots": 1}, r"n_robots must be an integer in \[2, 32\]"),
+    ({"n_robots": 33}, r"n_robots must be an integer in \[2, 32\]"),
+    ({"payload_mass": -1.0}, r"payload_mass must be > 0"),
+    ({"payload_mass": float("nan")}, r"payload_mass must be finite"),
+    ({"payload_mass": 10.0}, r"payload_mass must be in \(0, 3.2\] kg"),
+    ({"payload_shape": "triangle"}, r"payload_shape must be one of \['disk', 'rectangle', 'polygon'\]"),
+    ({"payload_shape": "rectangle", "payload_size": 0.5}, r"payload_size must be a list of 2"),
+    ({"payload_shape": "polygon", "payload_size": [[0, 0], [1, 0], [0.5, 0.1], [1, 1], [0, 1]]},
+     r"strictly convex"),
+    ({"payload_inertia": 0.0}, r"payload_inertia must be > 0"),
+    ({"target_speed": 2.0}, r"target_speed must be in \[0.0, 0.5\]"),
+    ({"target_heading_deg": float("inf")}, r"target_heading_deg must be finite"),
+    ({"layout": "grid"}, r"layout must be one of"),
+    ({"layout": "explicit"}, r"needs placements"),
+    ({"control_dt": 0.02}, r"control_dt must be in"),
+    ({"control_dt": 0.005, "physics_dt": 0.002}, r"whole multiple"),
+    ({"obs_noise": -0.1}, r"obs_noise must be in"),
+])
+def test_bad_config_values_are_refused_with_the_field_named(fields, match):
+    with pytest.raises(ConfigError, match=match):
+        TransportConfig(**fields)
+
+
+def test_unknown_json_key_is_refused(tmp_path):
+    path = tmp_path / "scenario.json"
+    path.write_text(json.dumps({"n_robots": 4, "payload_colour": "red"}))
+    with pytest.raises(ConfigError, match=r"unknown config key\(s\) \['payload_colour'\]"):
+        TransportConfig.from_json(path)
+
+
+def test_unknown_nested_key_is_refused():
+    with pytest.raises(ConfigError, match=r"unknown robot key\(s\) \['wheels'\]"):
+        TransportConfig.from_dict({"robot": {"wheels": 3}})
+
+
+def test_json_round_trip(tmp_path):
+    config = TransportConfig(n_robots=5, payload_shape="polygon",
+                             payload_size=[[0.5, 0], [0, 0.5], [-0.5, 0], [0, -0.5]],
+                             payload_com_offset=[0.05, 0.0], payload_mass=1.5)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(config.to_dict()))
+    assert TransportConfig.from_json(path) == config
+
+
+def test_config_is_frozen():
+    config = TransportConfig()
+    with pytest.raises(AttributeError):
+        config.n_robots = 3
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.array([np.nan, 0, 0]), "must be finite"),
+    (np.array([np.inf, 0, 0]), "must be finite"),
+    (np.zeros(2), r"must have shape \(3,\)"),
+])
+def test_bad_actions_are_refused(bad, match):
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
+    env.reset(seed=0)
+    actions = {a: np.zeros(3) for a in env.agents}
+    actions["robot_1"] = bad
+    with pytest.raises(ActionError, match=f"robot_1 {match}"):
+        env.step(actions)
+
+
+def test_unknown_agent_is_refused():
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
+    env.reset(seed=0)
+    with pytest.raises(ActionError, match="unknown agent 'robot_7'"):
+        env.step({"robot_7": np.zeros(3)})
+
+
+def test_out_of_range_actions_are_clipped():
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
+    env.reset(seed=0)
+    env.step({"robot_0": np.array([5.0, -5.0, 2.0]), "robot_1": np.zeros(3)})
+    ctrl = env.data.ctrl[env.physics.actuators[0]]
+    assert np.array_equal(ctrl, [1.0, -1.0, 1.0])
+    wheel_torque = env.data.qfrc_actuator[env.physics.wheel_dof[0][0]]
+    assert math.isclose(wheel_torque, env.config.robot.wheel_torque_limit)

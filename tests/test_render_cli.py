@@ -1,0 +1,41 @@
+"""Headless rendering and the command-line tool."""
+
+import json
+
+import numpy as np
+
+import transport_env
+from transport_env.cli import main
+
+
+def test_rgb_array_render_is_a_real_frame():
+    env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 5  # not a blank image
+
+
+def test_info_prints_model_size(capsys):
+    assert main(["info"]) == 0
+    out = capsys.readouterr().out
+    assert "nbody=" in out and '"n_robots": 8' in out
+
+
+def test_info_rejects_unknown_json_key(tmp_path, capsys):
+    path = tmp_path / "s.json"
+    path.write_text('{"n_robot": 3}')
+    assert main(["info", "--config", str(path)]) == 2
+    assert "unknown config key" in capsys.readouterr().err
+
+
+def test_bench_json_schema(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--robots", "2,4", "--steps", "50", "--json", str(out)]) == 0
+    results = json.loads(out.read_text())["results"]
+    assert [r["n_robots"] for r in results] == [2, 4]
+    for r in results:
+        assert set(r) == {"n_robots", "env_steps_per_s", "agent_steps_per_s", "physics_steps_per_s", "ratio"}
+        assert 0 < r["ratio"] <= 1.5
+        assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]

@@ -1,0 +1,64 @@
+"""Random actions never crash or produce NaN; a blow-up ends the episode by name."""
+
+import numpy as np
+
+import transport_env
+from transport_env.task import TERMINATION_REASONS, UNSTABLE
+
+
+def test_random_actions_10000_steps_at_n8():
+    env = transport_env.parallel_env(n_robots=8, duration_s=20.0)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    reasons = []
+    for _ in range(10_000):
+        actions = {a: rng.uniform(-1.5, 1.5, 3) for a in env.agents}  # out of range: clipped
+        obs, rew, term, trunc, info = env.step(actions)
+        for a in obs:
+            assert np.isfinite(obs[a]).all()
+            assert env.observation_space(a).contains(obs[a])
+            assert np.isfinite(rew[a])
+        if not env.agents:
+            reason = info["robot_0"]["termination_reason"]
+            if any(term.values()):
+                assert reason in TERMINATION_REASONS
+            else:
+                assert reason is None and all(trunc.values())
+            reasons.append(reason)
+            obs, _ = env.reset()
+    assert np.isfinite(env.state()).all()
+    assert len(reasons) >= 4  # 10 000 steps span several 20 s episodes
+
+
+def test_tip_over_ends_the_episode_with_its_name():
+    env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, layout="even")
+    env.reset(seed=0)
+    phys = env.physics
+    qadr = phys.root_qpos[1]
+    # Lay robot 1 on its side (90 deg roll) and let the next step see it.
+    env.data.qpos[qadr + 3 : qadr + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]
+    _, _, term, _, info = env.step({a: np.zeros(3) for a in env.agents})
+    assert all(term.values())
+    assert info["robot_0"]["termination_reason"] == "tip_over"
+
+
+def test_blow_up_ends_the_episode_as_unstable_without_nan():
+    env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, layout="even")
+    obs0, _ = env.reset(seed=0)
+    env.data.qvel[:] = np.nan  # what a diverged integrator leaves behind
+    obs, rew, term, trunc, info = env.step({a: np.zeros(3) for a in env.agents})
+    assert all(term.values())
+    assert info["robot_1"]["termination_reason"] == UNSTABLE
+    for a in obs:
+        assert np.isfinite(obs[a]).all()
+        assert np.isfinite(rew[a])
+    env.reset(seed=1)  # and the env is usable again
+    assert env.physics.is_finite()
+
+
+def test_huge_velocity_is_unstable():
+    env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, layout="even")
+    env.reset(seed=0)
+    env.data.qvel[env.physics.payload_dof] = 1e6
+    _, _, term, _, info = env.step({a: np.zeros(3) for a in env.agents})
+    assert info["robot_0"]["termination_reason"] == UNSTABLE
