@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 import transport_env
 from transport_env.cli import main
@@ -39,3 +40,10 @@ def test_bench_json_schema(tmp_path):
         assert set(r) == {"n_robots", "env_steps_per_s", "agent_steps_per_s", "physics_steps_per_s", "ratio"}
         assert 0 < r["ratio"] <= 1.5
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
+
+
+@pytest.mark.slow
+def test_env_throughput_is_at_least_75_percent_of_raw_physics_at_n8():
+    from transport_env.bench import bench_one
+
+    assert bench_one(8, control_steps=3000).ratio >= 0.75

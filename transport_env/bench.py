@@ -2,7 +2,7 @@
 
 Shared machines are noisy, so the number that means something is the ratio, measured
 back to back: env simulated-seconds per wall-second over raw physics simulated-seconds
-per wall-second, both from the same initial state with the same random controls.
+per wall-second, both from the same state with the same random controls.
 """
 
 from __future__ import annotations
@@ -48,48 +48,54 @@ class BenchResult:
         }
 
 
-def bench_one(n_robots: int, control_steps: int = 2000, seed: int = 0, repeats: int = 3) -> BenchResult:
-    """Time ``control_steps`` env steps and the same simulated time of raw ``mj_step``.
+def bench_one(n_robots: int, control_steps: int = 2000, seed: int = 0, chunk: int = 100) -> BenchResult:
+    """Time ``control_steps`` env steps against raw ``mj_step`` over the same simulated time.
 
-    Env and raw runs alternate ``repeats`` times and the fastest of each is kept, so a
-    burst of load from another process penalises neither side.
+    The run is cut into chunks of ``chunk`` control steps. Each chunk is run twice from
+    the same state with the same random controls: once through ``env.step``, once as
+    raw ``mj_step`` on a copy of the data. The ratio reported is the median over
+    chunks of raw time / env time, so a burst of load from another process skews one
+    chunk, not the answer.
     """
     config = bench_config(n_robots)
     env = TransportEnv(config)
     rng = np.random.default_rng(seed)
-    controls = rng.uniform(-1.0, 1.0, (control_steps, n_robots, 3)).astype(np.float32)
-    action_dicts = [{a: c[i] for i, a in enumerate(env.possible_agents)} for c in controls]
     skip = config.frame_skip
-
-    raw_model = env.model
-    raw_data = mujoco.MjData(raw_model)
+    model = env.model
+    raw = mujoco.MjData(model)
     actuators = env.physics.actuators
-
-    best_env = best_raw = float("inf")
-    for _ in range(repeats):
-        env.reset(seed=seed)
+    env.reset(seed=seed)
+    env_time = raw_time = 0.0
+    ratios = []
+    for _ in range(max(1, control_steps // chunk)):
+        controls = rng.uniform(-1.0, 1.0, (chunk, n_robots, 3)).astype(np.float32)
+        actions = [dict(zip(env.possible_agents, c, strict=True)) for c in controls]
+        mujoco.mj_copyData(raw, model, env.data)
         start = time.perf_counter()
-        for actions in action_dicts:
-            env.step(actions)
-        best_env = min(best_env, time.perf_counter() - start)
-
-        env.reset(seed=seed)
-        mujoco.mj_copyData(raw_data, raw_model, env.data)
+        for a in actions:
+            env.step(a)
+        t_env = time.perf_counter() - start
+        ended = not env.agents
         start = time.perf_counter()
         for c in controls:
-            raw_data.ctrl[actuators] = c
-            mujoco.mj_step(raw_model, raw_data, skip)
-        best_raw = min(best_raw, time.perf_counter() - start)
-
+            raw.ctrl[actuators] = c
+            mujoco.mj_step(model, raw, skip)
+        t_raw = time.perf_counter() - start
+        if ended:  # the episode ended inside the chunk; its timing is not comparable
+            env.reset()
+            continue
+        env_time += t_env
+        raw_time += t_raw
+        ratios.append(t_raw / t_env)
     env.close()
-    sim_time = control_steps * config.control_dt
-    env_rate = control_steps / best_env
+    steps = chunk * len(ratios)
+    env_rate = steps / env_time
     return BenchResult(
         n_robots=n_robots,
         env_steps_per_s=env_rate,
         agent_steps_per_s=env_rate * n_robots,
-        physics_steps_per_s=control_steps * skip / best_raw,
-        ratio=(sim_time / best_env) / (sim_time / best_raw),
+        physics_steps_per_s=steps * skip / raw_time,
+        ratio=float(np.median(ratios)),
     )
 
 

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError
 
@@ -61,6 +63,113 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+METRIC_ROWS = (
+    ("converged", "converged", "{}"),
+    ("convergence_time_s", "convergence time [s]", "{:.2f}"),
+    ("speed_error_rel", "speed error (last 25%) [%]", "{:.3%}"),
+    ("heading_error_deg", "direction error (last 25%) [deg]", "{:.3f}"),
+    ("yaw_rate_rms", "payload yaw-rate RMS [rad/s]", "{:.5f}"),
+    ("lateral_drift_m", "lateral drift [m]", "{:.4f}"),
+    ("max_grasp_force_N", "peak grasp force [N]", "{:.2f}"),
+    ("mean_grasp_force_N", "mean grasp force [N]", "{:.2f}"),
+    ("effort", "effort [sum of squared normalised torques]", "{:.4f}"),
+    ("max_abs_arm_deg", "max |arm angle| [deg]", "{:.1f}"),
+    ("failure", "failure", "{}"),
+)
+
+
+def _format_metrics(metrics: dict) -> str:
+    lines = []
+    for key, label, fmt in METRIC_ROWS:
+        value = metrics[key]
+        text = "-" if value is None else fmt.format(value)
+        lines.append(f"  {label:<44} {text}")
+    return "\n".join(lines)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from transport_env.scenarios import SCENARIOS
+
+    for name, scenario in SCENARIOS.items():
+        print(f"{name:<14} {scenario.description}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from transport_env.evaluation import run_episode
+    from transport_env.plots import plot_time_series, plot_trajectories
+    from transport_env.policies import load_policy
+    from transport_env.scenarios import get_scenario
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = get_scenario(args.scenario).config(args.seed)
+    if args.duration is not None:
+        config = config.replace(duration_s=args.duration)
+    frames = []
+    frame_every = max(1, round(1.0 / (VIDEO_FPS / VIDEO_SPEEDUP) / config.control_dt))
+    counter = {"k": 0}
+
+    def grab(env) -> None:
+        if counter["k"] % frame_every == 0:
+            frames.append(env.render())
+        counter["k"] += 1
+
+    print(f"transport demo: policy {args.policy!r}, scenario {args.scenario!r}, seed {args.seed}, "
+          f"N={config.n_robots}, {config.duration_s:g} s simulated")
+    result = run_episode(load_policy(args.policy), config, args.seed, record=True,
+                         frame_callback=grab if args.video else None)
+    traj, metrics = result.trajectory, result.metrics.as_dict()
+    plot_trajectories(traj, out / "trajectories.png",
+                      title=f"{args.policy} on {args.scenario} (seed {args.seed})")
+    plot_time_series(traj, out / "time_series.png")
+    heading = np.degrees(traj.robot_headings[-1])
+    robots = [{"robot": f"robot_{i}", "final_heading_deg": float(heading[i]),
+               "final_speed": float(traj.forward_speeds[-1, i]),
+               "final_arm_angle_deg": float(np.degrees(traj.arm_angles[-1, i]))}
+              for i in range(config.n_robots)]
+    report = {"policy": args.policy, "scenario": args.scenario, "seed": args.seed,
+              "wall_time_s": result.wall_time_s, "metrics": metrics, "robots": robots,
+              "config": config.to_dict()}
+    print(_format_metrics(metrics))
+    print("  final robot states (heading deg, speed m/s, arm deg):")
+    for r in robots:
+        print(f"    {r['robot']:<9} {r['final_heading_deg']:8.1f} {r['final_speed']:8.3f} "
+              f"{r['final_arm_angle_deg']:7.1f}")
+    _write_json(report, str(out / "metrics.json"))
+    written = ["trajectories.png", "time_series.png", "metrics.json"]
+    if args.video:
+        import imageio.v3 as iio
+
+        iio.imwrite(out / "demo.gif", np.stack(frames), duration=1000 / VIDEO_FPS, loop=0)
+        written.append("demo.gif")
+    print(f"wrote {', '.join(str(out / w) for w in written)} ({result.wall_time_s:.1f} s wall)")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from transport_env.evaluation import evaluate, summary
+    from transport_env.policies import load_policy
+    from transport_env.scenarios import get_scenario
+
+    scenario = get_scenario(args.scenario)
+    seeds = range(args.seed, args.seed + args.episodes)
+    results = evaluate(load_policy(args.policy), ((s, scenario.config(s)) for s in seeds))
+    episodes = []
+    for r in results:
+        m = r.metrics.as_dict()
+        episodes.append({k: m[k] for k in EVALUATE_FIELDS})
+    _write_json({"summary": summary(results), "episodes": episodes}, args.json)
+    return 0
+
+
+EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
+                   "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure")
+VIDEO_FPS = 15
+VIDEO_SPEEDUP = 5.0
+"""The gif plays at this multiple of real time."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="transport", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -75,6 +184,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=2000, help="control steps per timing (default 2000)")
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("scenarios", help="list the named scenarios and suites")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("demo", help="the paper's scenario under the adaptive controller, with figures")
+    p.add_argument("--out", default="transport_demo", help="output folder (default ./transport_demo)")
+    p.add_argument("--policy", default="adaptive", help="policy spec (default adaptive)")
+    p.add_argument("--scenario", default="paper", help="scenario name or JSON file (default paper)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    p.add_argument("--duration", type=float, help="override the scenario's duration, s")
+    p.add_argument("--video", action="store_true", help="also render demo.gif headless")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("evaluate", help="score one policy on a scenario over seeded episodes")
+    p.add_argument("--policy", required=True, help="adaptive, zero, random, ppo:PATH or module:Class")
+    p.add_argument("--scenario", required=True, help="scenario name or JSON file")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed, seed+1, ...")
+    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
+    p.set_defaults(func=cmd_evaluate)
     return parser
 
 

@@ -167,6 +167,13 @@ class TransportEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (len(state_fields(config.n_robots)),),
                                       dtype=np.float32)
         self._rng = np.random.default_rng()
+        # Derived constants of the hot path, computed once.
+        self._frame_skip = config.frame_skip
+        self._max_steps = config.max_steps
+        self._gamma = config.target_heading
+        self._tip_cos = math.cos(math.radians(config.tip_angle_deg))
+        self._drop_limit = config.payload_drop_m if config.grasp_enabled else math.inf
+        self._arm_limit = config.robot.arm_limit
         self._renderer = None
         self._step_count = 0
         self._last_obs: np.ndarray | None = None
@@ -205,19 +212,20 @@ class TransportEnv(ParallelEnv):
         act = self._action_array(actions)
         phys = self.physics
         phys.set_controls(act)
-        phys.step(self.config.frame_skip)
+        phys.step(self._frame_skip)
         self._step_count += 1
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
-        max_vel = float(np.abs(phys.data.qvel).max()) if finite else math.inf
-        drop = 0.0
-        if self.config.grasp_enabled and finite:
-            drop = phys.payload_initial_height - float(phys.data.xpos[phys.payload_body][2])
         proprio = phys.proprioception() if finite else None
         reason = task.termination_reason(
-            finite, max_vel, bad_acc - self._bad_acc, proprio[5] if finite else np.zeros(1),
-            drop, self.config,
+            finite,
+            max_abs_velocity=float(np.abs(phys.data.qvel).max()) if finite else math.inf,
+            new_bad_acc_warnings=bad_acc - self._bad_acc,
+            min_uprightness=float(proprio[5].min()) if finite else -1.0,
+            payload_height_drop=phys.payload_drop() if finite else 0.0,
+            tip_cos=self._tip_cos,
+            payload_drop_limit=self._drop_limit,
         )
         self._bad_acc = bad_acc
         if reason == task.UNSTABLE:
@@ -228,7 +236,7 @@ class TransportEnv(ParallelEnv):
             terms = self._reward_terms(act, proprio[3])
         reward = task.sum_terms(terms)
         terminated = reason is not None
-        truncated = not terminated and self._step_count >= self.config.max_steps
+        truncated = not terminated and self._step_count >= self._max_steps
         info = {"reward_terms": terms, "termination_reason": reason}
         agents = self.agents
         result = (
@@ -290,7 +298,7 @@ class TransportEnv(ParallelEnv):
     @property
     def target_heading(self) -> float:
         """gamma, rad: the direction every robot is told to transport along."""
-        return self.config.target_heading
+        return self._gamma
 
     @property
     def target_speed(self) -> float:
@@ -336,8 +344,8 @@ class TransportEnv(ParallelEnv):
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
-            motion, self.target_speed, self.target_heading, act, arm_angles,
-            self.config.robot.arm_limit, self.config.reward,
+            motion, self.config.target_speed, self._gamma, act, arm_angles,
+            self._arm_limit, self.config.reward,
         )
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
@@ -350,8 +358,8 @@ class TransportEnv(ParallelEnv):
                 act = np.array(list(actions.values()), dtype=float)
             except ValueError:
                 act = None
-            if act is not None and act.shape == (len(actions), n_fields) and np.isfinite(act).all():
-                np.clip(act, -1.0, 1.0, out=act)
+            if act is not None and act.shape == (len(actions), n_fields) and math.isfinite(act.sum()):
+                np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)
                 return act
         act = np.zeros((self.config.n_robots, n_fields))
         for agent, a in actions.items():

@@ -94,7 +94,8 @@ def build_observations(
     obs[:, OBS_INDEX["arm_angle"]] = arm_angle
     obs[:, OBS_INDEX["arm_rate"]] = arm_rate
     obs[:, OBS_INDEX["target_speed"]] = target_speed
-    np.clip(obs, space.low, space.high, out=obs)
+    # minimum/maximum rather than np.clip: for arrays this small the wrapper dominates.
+    np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
     return obs.astype(np.float32)
 
 

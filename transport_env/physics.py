@@ -6,6 +6,8 @@ back as a numpy array over robots. This layer knows MuJoCo, not the task.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -193,6 +195,12 @@ class TransportPhysics:
         r = self.data.xmat[self.payload_body]
         return float(np.arctan2(r[3], r[0]))
 
+    def payload_drop(self) -> float:
+        """How far the payload's origin is below its start height, m (0 with no payload)."""
+        if not self.grasp_enabled:
+            return 0.0
+        return self.payload_initial_height - float(self.data.xpos[self.payload_body, 2])
+
     def payload_uprightness(self) -> float:
         return float(self.data.xmat[self.payload_body][8])
 
@@ -256,7 +264,8 @@ class TransportPhysics:
 
     def is_finite(self) -> bool:
         d = self.data
-        return bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+        # A sum is non-finite iff some entry is (or it overflows, which is a blow-up too).
+        return math.isfinite(d.qpos.sum()) and math.isfinite(d.qvel.sum())
 
     def warning_count(self, warning: mujoco.mjtWarning) -> int:
         return int(self.data.warning[warning].number)

@@ -154,7 +154,7 @@ def _payload_xml(config: TransportConfig) -> tuple[str, str]:
                 diaginertia="{0.5 * inertia} {0.5 * inertia} {inertia}"/>
       <geom name="payload_geom" {geom} {_PAYLOAD_BITS} mass="0" rgba="{_PAYLOAD_RGBA}"/>
       <site name="payload_com" pos="{cx} {cy} 0" size="0.015" rgba="1 1 0 1"/>
-      <camera name="track" mode="track" pos="0 -2.6 2.4" xyaxes="1 0 0 0 0.68 0.73"/>
+      <camera name="track" mode="track" pos="0 -2.0 1.7" xyaxes="1 0 0 0 0.65 0.76"/>
 {sites}
     </body>"""
     return asset, body

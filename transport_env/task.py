@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from transport_env.config import RewardWeights, TransportConfig
+from transport_env.config import RewardWeights
 
 REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "arm_limit")
 """Names of the reward terms, in the order they are summed."""
@@ -65,7 +65,7 @@ def reward_terms(
     lateral = float(u[0] * v[1] - u[1] * v[0])
     sigma = weights.speed_scale * max(target_speed, MIN_SPEED_SCALE)
     margin = weights.arm_margin
-    excess = np.clip((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0, 1.0)
+    excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
         "speed": weights.speed * math.exp(-(((along - target_speed) / sigma) ** 2)),
         "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)),
@@ -86,15 +86,19 @@ def termination_reason(
     finite: bool,
     max_abs_velocity: float,
     new_bad_acc_warnings: int,
-    robot_uprightness: np.ndarray,
+    min_uprightness: float,
     payload_height_drop: float,
-    config: TransportConfig,
+    tip_cos: float,
+    payload_drop_limit: float,
 ) -> str | None:
-    """The named reason the episode must end now, or None."""
-    if not finite or new_bad_acc_warnings > 0 or max_abs_velocity > UNSTABLE_SPEED:
+    """The named reason the episode must end now, or None.
+
+    ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when there is no payload.
+    """
+    if not finite or new_bad_acc_warnings > 0 or not max_abs_velocity <= UNSTABLE_SPEED:
         return UNSTABLE
-    if float(np.min(robot_uprightness)) < math.cos(math.radians(config.tip_angle_deg)):
+    if min_uprightness < tip_cos:
         return TIP_OVER
-    if config.grasp_enabled and payload_height_drop > config.payload_drop_m:
+    if payload_height_drop > payload_drop_limit:
         return PAYLOAD_DROP
     return None

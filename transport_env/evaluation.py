@@ -1,0 +1,109 @@
+"""Run any policy on seeded episodes and score it; every policy is treated alike."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from transport_env.config import TransportConfig
+from transport_env.env import TransportEnv
+from transport_env.metrics import EpisodeMetrics, Trajectory, episode_metrics
+from transport_env.policy import Policy
+
+PolicyFactory = Callable[[TransportEnv], Policy]
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    metrics: EpisodeMetrics
+    trajectory: Trajectory | None
+    wall_time_s: float
+
+
+def run_episode(
+    make_policy: PolicyFactory,
+    config: TransportConfig,
+    seed: int,
+    record: bool = True,
+    frame_callback: Callable[[TransportEnv], None] | None = None,
+) -> EpisodeResult:
+    """One episode of ``config`` under the policy ``make_policy(env)``, seeded by ``seed``.
+
+    The policy sees observations only. Global quantities for the metrics are read
+    here, from ``env.global_state()``, after each step.
+    """
+    env = TransportEnv(config, render_mode="rgb_array" if frame_callback else None)
+    policy = make_policy(env)
+    start = time.perf_counter()
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    diagnose = getattr(policy, "diagnostics", None)
+    rec: dict[str, list] = {k: [] for k in (
+        "time", "payload_position", "payload_velocity", "payload_yaw", "payload_yaw_rate",
+        "robot_positions", "robot_headings", "forward_speeds", "arm_angles", "grasp_forces", "actions",
+    )}
+    diag: dict[str, list] = {}
+    reason = None
+    while env.agents:
+        actions = policy.act(obs)
+        obs, _, term, _, info = env.step(actions)
+        reason = info[env.possible_agents[0]]["termination_reason"]
+        if reason is not None:
+            break
+        gs = env.global_state()
+        _, _, speed, arm, _, _ = env.physics.proprioception()
+        for key, value in (
+            ("time", gs.time_s), ("payload_position", gs.payload_position),
+            ("payload_velocity", gs.payload_velocity), ("payload_yaw", gs.payload_yaw),
+            ("payload_yaw_rate", gs.payload_yaw_rate), ("robot_positions", gs.robot_positions),
+            ("robot_headings", gs.robot_headings), ("forward_speeds", speed.copy()),
+            ("arm_angles", arm.copy()), ("grasp_forces", gs.grasp_forces),
+            ("actions", np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents])),
+        ):
+            rec[key].append(value)
+        if record and callable(diagnose):
+            for name, values in diagnose().items():
+                diag.setdefault(name, []).append(np.asarray(values, dtype=float))
+        if frame_callback is not None:
+            frame_callback(env)
+    env.close()
+    if not rec["time"]:  # ended on the first step: keep the metrics well defined
+        gs = env.global_state()
+        rec = {k: [v] for k, v in zip(rec, _state_row(env, gs), strict=True)}
+    traj = Trajectory(
+        **{k: np.asarray(v) for k, v in rec.items()},
+        diagnostics={k: np.asarray(v) for k, v in diag.items()},
+        termination_reason=reason,
+        target_speed=config.target_speed,
+        target_heading=config.target_heading,
+        arm_limit=config.robot.arm_limit,
+    )
+    metrics = episode_metrics(traj, seed)
+    return EpisodeResult(metrics, traj if record else None, time.perf_counter() - start)
+
+
+def _state_row(env: TransportEnv, gs) -> tuple:
+    n = env.config.n_robots
+    return (gs.time_s, gs.payload_position, gs.payload_velocity, gs.payload_yaw, gs.payload_yaw_rate,
+            gs.robot_positions, gs.robot_headings, np.zeros(n), env.physics.arm_angles(),
+            gs.grasp_forces, np.zeros((n, 3)))
+
+
+def evaluate(
+    make_policy: PolicyFactory,
+    configs: Iterable[tuple[int, TransportConfig]],
+    record: bool = False,
+) -> list[EpisodeResult]:
+    """Run ``make_policy`` on each (seed, config) in order."""
+    return [run_episode(make_policy, config, seed, record=record) for seed, config in configs]
+
+
+def summary(results: list[EpisodeResult]) -> dict:
+    n = len(results)
+    return {
+        "success_rate": float(sum(r.metrics.converged for r in results) / n) if n else 0.0,
+        "episodes": n,
+    }

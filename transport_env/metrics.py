@@ -1,0 +1,135 @@
+"""Control-theory metrics of one recorded episode.
+
+Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
+    converged / convergence_time_s: the earliest time from which, to the episode's
+        end, |v| stays within ``SPEED_TOLERANCE`` of v_des and the direction of v
+        within ``DIRECTION_TOLERANCE_DEG`` of gamma.
+    speed_error_rel: mean of | |v| - v_des | / v_des over the last ``STEADY_FRACTION``
+        of the episode.
+    heading_error_deg: mean |angle(v) - gamma| over the same window.
+    yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
+    lateral_drift_m: distance of the payload CoM from the desired line (through its
+        start point, along gamma) at the episode's end.
+    max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
+        over robots and time.
+    effort: mean over time and robots of the squared normalised action, summed over
+        the three motors (0 = idle, 3 = every motor at full torque all the time).
+    max_abs_arm_deg: the largest |phi| reached by any robot.
+    failure: None if converged, else the first that applies of the env's termination
+        reason (tip_over, payload_drop, unstable), ``arm_at_limit`` (an arm within
+        ``ARM_LIMIT_MARGIN_DEG`` of its joint limit at the end: the manifold is
+        unreachable there, paper Assumption IV.1) and ``not_converged``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+SPEED_TOLERANCE = 0.05
+DIRECTION_TOLERANCE_DEG = 2.0
+STEADY_FRACTION = 0.25
+ARM_LIMIT_MARGIN_DEG = 1.0
+ARM_AT_LIMIT = "arm_at_limit"
+NOT_CONVERGED = "not_converged"
+
+
+@dataclass
+class Trajectory:
+    """Per-control-step records of one episode (arrays over time, SI)."""
+
+    time: np.ndarray  # (T,)
+    payload_position: np.ndarray  # (T, 3) CoM
+    payload_velocity: np.ndarray  # (T, 2)
+    payload_yaw: np.ndarray  # (T,)
+    payload_yaw_rate: np.ndarray  # (T,)
+    robot_positions: np.ndarray  # (T, N, 2)
+    robot_headings: np.ndarray  # (T, N)
+    forward_speeds: np.ndarray  # (T, N)
+    arm_angles: np.ndarray  # (T, N)
+    grasp_forces: np.ndarray  # (T, N, 3)
+    actions: np.ndarray  # (T, N, 3)
+    diagnostics: dict[str, np.ndarray]  # name -> (T, N), from the policy if it offers any
+    termination_reason: str | None
+    target_speed: float
+    target_heading: float
+    arm_limit: float
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    seed: int
+    converged: bool
+    convergence_time_s: float | None
+    speed_error_rel: float
+    heading_error_deg: float
+    yaw_rate_rms: float
+    lateral_drift_m: float
+    max_grasp_force_N: float
+    mean_grasp_force_N: float
+    effort: float
+    max_abs_arm_deg: float
+    failure: str | None
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def direction_error_deg(velocity: np.ndarray, heading: float) -> np.ndarray:
+    """Signed angle of each velocity from ``heading``, deg."""
+    return _wrap_deg(np.degrees(np.arctan2(velocity[:, 1], velocity[:, 0]) - heading))
+
+
+def convergence_time(traj: Trajectory) -> float | None:
+    speed = np.linalg.norm(traj.payload_velocity, axis=1)
+    v = traj.target_speed
+    bad = np.abs(speed - v) > SPEED_TOLERANCE * max(v, 1e-9)
+    bad |= np.abs(direction_error_deg(traj.payload_velocity, traj.target_heading)) > DIRECTION_TOLERANCE_DEG
+    if not bad.any():
+        return float(traj.time[0])
+    last_bad = int(np.flatnonzero(bad)[-1])
+    if last_bad + 1 >= len(traj.time):
+        return None
+    return float(traj.time[last_bad + 1])
+
+
+def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
+    t_conv = convergence_time(traj)
+    converged = t_conv is not None and traj.termination_reason is None
+    steady = slice(int(len(traj.time) * (1.0 - STEADY_FRACTION)), None)
+    vel = traj.payload_velocity[steady]
+    speed = np.linalg.norm(vel, axis=1)
+    v_des = max(traj.target_speed, 1e-9)
+    u = np.array([math.cos(traj.target_heading), math.sin(traj.target_heading)])
+    offset = traj.payload_position[-1, :2] - traj.payload_position[0, :2]
+    force = np.linalg.norm(traj.grasp_forces, axis=-1)
+    max_arm = float(np.degrees(np.abs(traj.arm_angles).max()))
+    final_arm = float(np.degrees(np.abs(traj.arm_angles[-1]).max()))
+    if converged:
+        failure = None
+    elif traj.termination_reason is not None:
+        failure = traj.termination_reason
+    elif final_arm >= math.degrees(traj.arm_limit) - ARM_LIMIT_MARGIN_DEG:
+        failure = ARM_AT_LIMIT
+    else:
+        failure = NOT_CONVERGED
+    return EpisodeMetrics(
+        seed=seed,
+        converged=converged,
+        convergence_time_s=t_conv if converged else None,
+        speed_error_rel=float(np.mean(np.abs(speed - traj.target_speed)) / v_des),
+        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, traj.target_heading)))),
+        yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[steady] ** 2))),
+        lateral_drift_m=float(abs(u[0] * offset[1] - u[1] * offset[0])),
+        max_grasp_force_N=float(force.max()),
+        mean_grasp_force_N=float(force.mean()),
+        effort=float(np.mean(np.sum(traj.actions**2, axis=-1))),
+        max_abs_arm_deg=max_arm,
+        failure=failure,
+    )

@@ -1,0 +1,63 @@
+"""Policies by name, for ``transport evaluate`` and ``transport compare``.
+
+``load_policy(spec)`` returns a factory ``env -> Policy``. A spec is one of:
+    zero, random                 built in (``transport_env.policy``);
+    NAME or NAME:ARG             a policy registered under the entry-point group
+                                 ``transport_env.policies`` (``adaptive`` and others
+                                 from ``baselines``, ``ppo:PATH`` from ``agents``);
+    module.path:Class            any importable class implementing ``Policy``.
+A registered or imported class is built with ``Class.for_env(env)`` (or
+``Class.for_env(env, ARG)``) if it has ``for_env``, else ``Class()``. Resolving
+through entry points keeps ``transport_env`` free of imports of ``baselines`` and
+``agents``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from transport_env.errors import ConfigError
+from transport_env.evaluation import PolicyFactory
+from transport_env.policy import Policy, RandomPolicy, ZeroPolicy
+
+ENTRY_POINT_GROUP = "transport_env.policies"
+BUILTIN = {"zero": ZeroPolicy, "random": RandomPolicy}
+
+
+def registered_policies() -> dict[str, object]:
+    found = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return {**BUILTIN, **found}
+
+
+def _factory(target, arg: str | None) -> PolicyFactory:
+    def make(env) -> Policy:
+        if hasattr(target, "for_env"):
+            policy = target.for_env(env) if arg is None else target.for_env(env, arg)
+        elif arg is not None:
+            raise ConfigError(f"policy {target!r} takes no argument, got {arg!r}")
+        else:
+            policy = target()
+        if not isinstance(policy, Policy):
+            raise ConfigError(f"{target!r} does not implement the Policy protocol (reset, act)")
+        return policy
+
+    return make
+
+
+def load_policy(spec: str) -> PolicyFactory:
+    name, _, arg = spec.partition(":")
+    known = registered_policies()
+    if name in known:
+        target = known[name]
+        if hasattr(target, "load") and hasattr(target, "group"):  # an entry point
+            target = target.load()
+        return _factory(target, arg or None)
+    if arg:  # module.path:Class
+        try:
+            module = importlib.import_module(name)
+            target = getattr(module, arg)
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(f"cannot import policy {spec!r}: {exc}") from exc
+        return _factory(target, None)
+    raise ConfigError(f"unknown policy {spec!r}; known: {sorted(known)}, or module.path:Class")

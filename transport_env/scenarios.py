@@ -1,0 +1,146 @@
+"""Named, seeded scenarios: each maps an episode seed to a ``TransportConfig``.
+
+A fixed scenario returns the same config for every seed (the seed then only drives
+the random layout and noise); a suite draws the config itself from the seed, so the
+same (suite, seed) is the same episode for every policy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from transport_env.config import TransportConfig
+from transport_env.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named source of episode configs.
+
+    Attributes:
+        name: registry key.
+        description: one line for ``transport scenarios``.
+        make: seed -> TransportConfig.
+        default_seed: first seed of the scenario's default range.
+    """
+
+    name: str
+    description: str
+    make: Callable[[int], TransportConfig]
+    default_seed: int = 0
+
+    def config(self, seed: int) -> TransportConfig:
+        return self.make(seed)
+
+
+def paper_config() -> TransportConfig:
+    """Section VI of the paper: 8 robots, 1 kg and 0.33 kg m^2 payload, 0.2 m/s at 30 deg,
+    150 s, robots in an arbitrary (seeded random) configuration as in Fig. 1."""
+    return TransportConfig(
+        n_robots=8,
+        payload_shape="disk",
+        payload_size=0.5,
+        payload_mass=1.0,
+        payload_inertia=0.33,
+        target_speed=0.2,
+        target_heading_deg=30.0,
+        layout="random",
+        duration_s=150.0,
+    )
+
+
+def plate_inertia(shape: str, size, mass: float) -> float:
+    """Yaw inertia of a uniform plate of the given outline about its centroid, kg m^2."""
+    if shape == "disk":
+        return 0.5 * mass * size * size
+    if shape == "rectangle":
+        length, width = size
+        return mass * (length * length + width * width) / 12.0
+    v = np.asarray(size, dtype=float)
+    x, y = v[:, 0], v[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = 0.5 * cross.sum()
+    # Second moment of area about the origin (the vertex frame); polygons here are
+    # drawn about their centre, so this is close to the centroidal value.
+    jz = (cross * (x * x + x * xn + xn * xn + y * y + y * yn + yn * yn)).sum() / 12.0
+    return mass * jz / area
+
+
+def _random_payload(rng: np.random.Generator, n: int) -> dict:
+    """A payload shape, size, mass and CoM offset for n robots."""
+    scale = max(0.35, 0.055 * n + 0.1)  # boundary long enough for n robots
+    shape = str(rng.choice(["disk", "rectangle", "polygon"]))
+    if shape == "disk":
+        size = float(scale * rng.uniform(1.0, 1.3))
+    elif shape == "rectangle":
+        aspect = rng.uniform(1.0, 1.8)
+        size = (float(2 * scale * math.sqrt(aspect)), float(2 * scale / math.sqrt(aspect)))
+    else:
+        # Vertices on an ellipse, in angular order, are always strictly convex.
+        k = int(rng.integers(5, 9))
+        angles = np.linspace(0, 2 * math.pi, k, endpoint=False) + rng.uniform(-0.25, 0.25, k)
+        a, b = scale * rng.uniform(1.1, 1.4), scale * rng.uniform(1.0, 1.2)
+        size = tuple((float(a * math.cos(t)), float(b * math.sin(t))) for t in angles)
+    mass = float(n * rng.uniform(0.1, 0.4))
+    com = rng.uniform(-0.25, 0.25, 2) * scale
+    return {
+        "payload_shape": shape,
+        "payload_size": size,
+        "payload_mass": mass,
+        "payload_inertia": plate_inertia(shape, size, mass),
+        "payload_com_offset": (float(com[0]), float(com[1])),
+    }
+
+
+def random_config(seed: int, n_range: tuple[int, int], duration_s: float = 40.0) -> TransportConfig:
+    """A randomised episode: N, payload shape/mass/CoM, heading and layout from ``seed``."""
+    rng = np.random.default_rng([seed, n_range[0], n_range[1]])
+    n = int(rng.integers(n_range[0], n_range[1] + 1))
+    return TransportConfig(
+        n_robots=n,
+        target_speed=0.2,
+        target_heading_deg=float(rng.uniform(-180.0, 180.0)),
+        layout="random",
+        duration_s=duration_s,
+        **_random_payload(rng, n),
+    )
+
+
+SCENARIOS: dict[str, Scenario] = {}
+
+
+def register(scenario: Scenario) -> Scenario:
+    if scenario.name in SCENARIOS:
+        raise ValueError(f"scenario {scenario.name!r} is already registered")
+    SCENARIOS[scenario.name] = scenario
+    return scenario
+
+
+register(Scenario("paper", "the paper's section VI run: N=8, 1 kg, 0.2 m/s at 30 deg, 150 s",
+                  lambda seed: paper_config()))
+register(Scenario("random-small", "N=2-4, random payload shape/mass/CoM/heading, 40 s",
+                  lambda seed: random_config(seed, (2, 4))))
+register(Scenario("random-medium", "N=5-8, random payload shape/mass/CoM/heading, 40 s",
+                  lambda seed: random_config(seed, (5, 8))))
+register(Scenario("random-large", "N=9-16, random payload shape/mass/CoM/heading, 40 s",
+                  lambda seed: random_config(seed, (9, 16))))
+register(Scenario("robust", "N=2-16, every payload shape, 0.1-0.4 kg per robot, CoM offsets, "
+                  "any heading, random layouts, 40 s (the controller's robustness suite)",
+                  lambda seed: random_config(seed, (2, 16))))
+
+
+def get_scenario(name_or_path: str) -> Scenario:
+    """A registered scenario by name, or a JSON scenario file (TransportConfig fields)."""
+    if name_or_path in SCENARIOS:
+        return SCENARIOS[name_or_path]
+    if name_or_path.endswith(".json"):
+        config = TransportConfig.from_json(name_or_path)
+        return Scenario(name_or_path, f"scenario file {name_or_path}", lambda seed: config)
+    raise ConfigError(
+        f"unknown scenario {name_or_path!r}; known: {sorted(SCENARIOS)} or a path to a .json file"
+    )
