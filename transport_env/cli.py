@@ -163,6 +163,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from transport_env.compare import run_comparison, summary_table, write_report
+
+    policies = [p for p in args.policies.split(",") if p]
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    rows, trajectories = run_comparison(policies, args.suite, seeds, workers=args.workers,
+                                        progress=not args.no_progress, trajectory_seed=args.seed)
+    command = (f"transport compare --policies {args.policies} --suite {args.suite} "
+               f"--episodes {args.episodes} --seed {args.seed} --out {args.out}")
+    write_report(rows, trajectories, args.suite, args.seed, Path(args.out), command)
+    print(summary_table(rows))
+    print(f"wrote {args.out}/results.csv, summary.md, metrics.png, trajectories.png")
+    return 0
+
+
 EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
                    "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure")
 VIDEO_FPS = 15
@@ -204,6 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed, seed+1, ...")
     p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
+    p.add_argument("--policies", required=True, help="comma-separated policy specs")
+    p.add_argument("--suite", required=True, help="scenario or suite name, or JSON file")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="compare_out", help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_compare)
     return parser
 
 

@@ -56,6 +56,61 @@ class Placement:
 
 
 @dataclass(frozen=True)
+class Segment:
+    """One straight leg of a transport schedule (paper section II's extension).
+
+    Attributes:
+        start_s: time the leg begins, s; the first leg begins at 0.
+        target_speed: v_des during the leg, m/s.
+        target_heading_deg: gamma during the leg, deg.
+    """
+
+    start_s: float
+    target_speed: float
+    target_heading_deg: float
+
+    def __post_init__(self) -> None:
+        check_range("schedule[].start_s", self.start_s, 0.0, 1e5)
+        check_range("schedule[].target_speed", self.target_speed, 0.0, MAX_TARGET_SPEED)
+        check_finite("schedule[].target_heading_deg", self.target_heading_deg)
+
+
+@dataclass(frozen=True)
+class MotorFailure:
+    """From ``time_s`` on, every motor of robot ``robot`` is limp (zero torque); its arm
+    keeps holding the payload.
+
+    Attributes:
+        robot: index of the failing robot.
+        time_s: time of the failure, s.
+    """
+
+    robot: int
+    time_s: float
+
+    def __post_init__(self) -> None:
+        check_int_range("motor_failures[].robot", self.robot, 0, MAX_ROBOTS - 1)
+        check_range("motor_failures[].time_s", self.time_s, 0.0, 1e5)
+
+
+@dataclass(frozen=True)
+class MassChange:
+    """At ``time_s`` the payload's mass and inertia are multiplied by ``factor``.
+
+    Attributes:
+        time_s: time of the change, s.
+        factor: multiplier of the payload's mass and inertia.
+    """
+
+    time_s: float
+    factor: float
+
+    def __post_init__(self) -> None:
+        check_range("mass_change.time_s", self.time_s, 0.0, 1e5)
+        check_range("mass_change.factor", self.factor, 0.1, 10.0)
+
+
+@dataclass(frozen=True)
 class RewardWeights:
     """Weights of the named reward terms (see ``transport_env.task``).
 
@@ -111,6 +166,13 @@ class TransportConfig:
         physics_dt: MuJoCo time step, s.
         obs_noise: scale of Gaussian sensor noise; 1.0 gives the standard deviations
             in ``transport_env.observation.OBS_NOISE_STD``; 0 disables noise.
+        schedule: optional legs (``Segment``) of a piecewise-straight transport; the
+            robots are told only the current leg's speed and heading. When given, it
+            replaces ``target_speed``/``target_heading_deg``, which must equal its
+            first leg.
+        motor_failures: robots whose motors go limp at a given time
+            (``MotorFailure``).
+        mass_change: an optional change of the payload's mass (``MassChange``).
         grasp_enabled: attach the arms to the payload. False leaves the robots free
             (used to test kinematics and dynamics); the payload is then not built.
         tip_angle_deg: a robot tilted further than this from upright has tipped
@@ -135,6 +197,9 @@ class TransportConfig:
     control_dt: float = 0.01
     physics_dt: float = 0.002
     obs_noise: float = 0.0
+    schedule: tuple[Segment, ...] | None = None
+    motor_failures: tuple[MotorFailure, ...] = ()
+    mass_change: MassChange | None = None
     grasp_enabled: bool = True
     tip_angle_deg: float = 30.0
     payload_drop_m: float = 0.05
@@ -172,12 +237,65 @@ class TransportConfig:
         check_range("obs_noise", self.obs_noise, 0.0, 100.0)
         if not isinstance(self.grasp_enabled, bool):
             raise ConfigError(f"grasp_enabled must be true or false, got {self.grasp_enabled!r}")
+        self._check_events()
         check_range("tip_angle_deg", self.tip_angle_deg, 1.0, 90.0)
         check_positive("payload_drop_m", self.payload_drop_m)
         if not isinstance(self.robot, RobotSpec):
             raise ConfigError("robot must be a RobotSpec")
         if not isinstance(self.reward, RewardWeights):
             raise ConfigError("reward must be a RewardWeights")
+
+    def _check_events(self) -> None:
+        if self.schedule is not None:
+            legs = tuple(_coerce(Segment, leg, "schedule[]") for leg in self.schedule)
+            if not legs:
+                raise ConfigError("schedule must have at least one leg, or be null")
+            if legs[0].start_s != 0.0:
+                raise ConfigError(f"schedule[0].start_s must be 0, got {legs[0].start_s}")
+            starts = [leg.start_s for leg in legs]
+            if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+                raise ConfigError(f"schedule start_s values must increase, got {starts}")
+            first = legs[0]
+            if (first.target_speed, first.target_heading_deg) != (self.target_speed, self.target_heading_deg):
+                raise ConfigError(
+                    "target_speed and target_heading_deg must equal schedule[0]'s "
+                    f"({first.target_speed}, {first.target_heading_deg}); "
+                    "TransportConfig.with_schedule(...) sets them"
+                )
+            object.__setattr__(self, "schedule", legs)
+        failures = tuple(_coerce(MotorFailure, f, "motor_failures[]") for f in self.motor_failures)
+        for f in failures:
+            if f.robot >= self.n_robots:
+                raise ConfigError(
+                    f"motor_failures[].robot must be in [0, {self.n_robots - 1}], got {f.robot}"
+                )
+        object.__setattr__(self, "motor_failures", failures)
+        if self.mass_change is not None:
+            change = _coerce(MassChange, self.mass_change, "mass_change")
+            capacity = self.robot.payload_capacity * self.n_robots
+            if self.payload_mass * change.factor > capacity + 1e-12:
+                raise ConfigError(
+                    f"mass_change.factor must keep the payload within capacity {capacity:g} kg; "
+                    f"{self.payload_mass} kg x {change.factor} is more"
+                )
+            object.__setattr__(self, "mass_change", change)
+
+    @classmethod
+    def with_schedule(cls, legs, **fields: Any) -> TransportConfig:
+        """A config whose target follows ``legs`` (Segments or dicts)."""
+        legs = tuple(_coerce(Segment, leg, "schedule[]") for leg in legs)
+        return cls(schedule=legs, target_speed=legs[0].target_speed,
+                   target_heading_deg=legs[0].target_heading_deg, **fields)
+
+    def target_at(self, time_s: float) -> tuple[float, float]:
+        """(v_des m/s, gamma rad) in force at ``time_s``."""
+        if self.schedule is None:
+            return self.target_speed, self.target_heading
+        leg = self.schedule[0]
+        for candidate in self.schedule:
+            if candidate.start_s <= time_s + 1e-9:
+                leg = candidate
+        return leg.target_speed, math.radians(leg.target_heading_deg)
 
     def _check_placements(self) -> None:
         if self.layout != "explicit":
@@ -234,6 +352,9 @@ class TransportConfig:
             kwargs["robot"] = _nested(RobotSpec, kwargs["robot"], "robot")
         if isinstance(kwargs.get("reward"), dict):
             kwargs["reward"] = _nested(RewardWeights, kwargs["reward"], "reward")
+        for key in ("schedule", "motor_failures"):
+            if isinstance(kwargs.get(key), list):
+                kwargs[key] = tuple(kwargs[key])
         if kwargs.get("placements") is not None:
             kwargs["placements"] = tuple(
                 Placement(**_as_placement_kwargs(p)) for p in kwargs["placements"]
@@ -255,6 +376,16 @@ class TransportConfig:
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict that ``from_dict`` turns back into an equal config."""
         return dataclasses.asdict(self)
+
+
+def _coerce(cls: type, value: Any, prefix: str) -> Any:
+    """``value`` as a ``cls`` instance: kept if it is one, built if it is a dict."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, dict):
+        return _nested(cls, value, prefix)
+    raise ConfigError(f"{prefix} must be an object with keys "
+                      f"{[f.name for f in dataclasses.fields(cls)]}, got {value!r}")
 
 
 def _nested(cls: type, data: dict[str, Any], prefix: str) -> Any:

@@ -170,7 +170,12 @@ class TransportEnv(ParallelEnv):
         # Derived constants of the hot path, computed once.
         self._frame_skip = config.frame_skip
         self._max_steps = config.max_steps
-        self._gamma = config.target_heading
+        self._target_speed, self._gamma = config.target_at(0.0)
+        self._events = bool(config.motor_failures or config.mass_change)
+        if config.mass_change is not None:
+            body = self.physics.payload_body
+            self._payload_mass0 = float(self.model.body_mass[body])
+            self._payload_inertia0 = self.model.body_inertia[body].copy()
         self._tip_cos = math.cos(math.radians(config.tip_angle_deg))
         self._drop_limit = config.payload_drop_m if config.grasp_enabled else math.inf
         self._arm_limit = config.robot.arm_limit
@@ -199,6 +204,9 @@ class TransportEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._place_robots()
+        self._target_speed, self._gamma = self.config.target_at(0.0)
+        if self.config.mass_change is not None:  # undo a change made last episode
+            self._set_payload_mass_factor(1.0)
         self.agents = list(self.possible_agents)
         self._step_count = 0
         self._bad_acc = self.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -211,9 +219,13 @@ class TransportEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         act = self._action_array(actions)
         phys = self.physics
+        if self._events:
+            self._apply_events(act)
         phys.set_controls(act)
         phys.step(self._frame_skip)
         self._step_count += 1
+        if self.config.schedule is not None:
+            self._target_speed, self._gamma = self.config.target_at(phys.data.time)
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
@@ -297,15 +309,32 @@ class TransportEnv(ParallelEnv):
 
     @property
     def target_heading(self) -> float:
-        """gamma, rad: the direction every robot is told to transport along."""
+        """gamma, rad: the direction every robot is told to transport along, now."""
         return self._gamma
 
     @property
     def target_speed(self) -> float:
-        """v_des, m/s."""
-        return self.config.target_speed
+        """v_des, m/s, in force now (it changes along a ``schedule``)."""
+        return self._target_speed
 
     # --------------------------------------------------------------- internals
+    def _apply_events(self, act: np.ndarray) -> None:
+        """Scheduled faults: limp motors (their commands are zeroed) and payload mass."""
+        t = self.physics.data.time
+        for failure in self.config.motor_failures:
+            if t >= failure.time_s - 1e-9:
+                act[failure.robot] = 0.0
+        change = self.config.mass_change
+        if change is not None and t >= change.time_s - 1e-9 and not self._mass_changed:
+            self._set_payload_mass_factor(change.factor)
+
+    def _set_payload_mass_factor(self, factor: float) -> None:
+        # MuJoCo recomputes composite inertias from body_mass/body_inertia every step.
+        body = self.physics.payload_body
+        self.model.body_mass[body] = self._payload_mass0 * factor
+        self.model.body_inertia[body] = self._payload_inertia0 * factor
+        self._mass_changed = factor != 1.0
+
     def _place_robots(self) -> None:
         """Draw a layout whose robots do not touch; MuJoCo's collision check decides."""
         tries = RANDOM_LAYOUT_TRIES if self.config.layout == "random" else 1
@@ -344,7 +373,7 @@ class TransportEnv(ParallelEnv):
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
-            motion, self.config.target_speed, self._gamma, act, arm_angles,
+            motion, self._target_speed, self._gamma, act, arm_angles,
             self._arm_limit, self.config.reward,
         )
 

@@ -44,6 +44,7 @@ def run_episode(
     rec: dict[str, list] = {k: [] for k in (
         "time", "payload_position", "payload_velocity", "payload_yaw", "payload_yaw_rate",
         "robot_positions", "robot_headings", "forward_speeds", "arm_angles", "grasp_forces", "actions",
+        "target_speeds", "target_headings",
     )}
     diag: dict[str, list] = {}
     reason = None
@@ -62,6 +63,7 @@ def run_episode(
             ("robot_headings", gs.robot_headings), ("forward_speeds", speed.copy()),
             ("arm_angles", arm.copy()), ("grasp_forces", gs.grasp_forces),
             ("actions", np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents])),
+            ("target_speeds", env.target_speed), ("target_headings", env.target_heading),
         ):
             rec[key].append(value)
         if record and callable(diagnose):
@@ -77,8 +79,6 @@ def run_episode(
         **{k: np.asarray(v) for k, v in rec.items()},
         diagnostics={k: np.asarray(v) for k, v in diag.items()},
         termination_reason=reason,
-        target_speed=config.target_speed,
-        target_heading=config.target_heading,
         arm_limit=config.robot.arm_limit,
     )
     metrics = episode_metrics(traj, seed)
@@ -89,7 +89,7 @@ def _state_row(env: TransportEnv, gs) -> tuple:
     n = env.config.n_robots
     return (gs.time_s, gs.payload_position, gs.payload_velocity, gs.payload_yaw, gs.payload_yaw_rate,
             gs.robot_positions, gs.robot_headings, np.zeros(n), env.physics.arm_angles(),
-            gs.grasp_forces, np.zeros((n, 3)))
+            gs.grasp_forces, np.zeros((n, 3)), env.target_speed, env.target_heading)
 
 
 def evaluate(

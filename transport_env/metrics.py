@@ -9,7 +9,7 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     heading_error_deg: mean |angle(v) - gamma| over the same window.
     yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
     lateral_drift_m: distance of the payload CoM from the desired line (through its
-        start point, along gamma) at the episode's end.
+        start point, along the final gamma) at the episode's end.
     max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
         over robots and time.
     effort: mean over time and robots of the squared normalised action, summed over
@@ -52,10 +52,20 @@ class Trajectory:
     grasp_forces: np.ndarray  # (T, N, 3)
     actions: np.ndarray  # (T, N, 3)
     diagnostics: dict[str, np.ndarray]  # name -> (T, N), from the policy if it offers any
+    target_speeds: np.ndarray  # (T,) v_des in force at each step (it varies along a schedule)
+    target_headings: np.ndarray  # (T,) gamma, rad
     termination_reason: str | None
-    target_speed: float
-    target_heading: float
     arm_limit: float
+
+    @property
+    def target_speed(self) -> float:
+        """The final target speed."""
+        return float(self.target_speeds[-1])
+
+    @property
+    def target_heading(self) -> float:
+        """The final target direction, rad."""
+        return float(self.target_headings[-1])
 
 
 @dataclass(frozen=True)
@@ -81,16 +91,16 @@ def _wrap_deg(a: np.ndarray) -> np.ndarray:
     return (a + 180.0) % 360.0 - 180.0
 
 
-def direction_error_deg(velocity: np.ndarray, heading: float) -> np.ndarray:
-    """Signed angle of each velocity from ``heading``, deg."""
+def direction_error_deg(velocity: np.ndarray, heading) -> np.ndarray:
+    """Signed angle of each velocity from ``heading`` (scalar or per row), deg."""
     return _wrap_deg(np.degrees(np.arctan2(velocity[:, 1], velocity[:, 0]) - heading))
 
 
 def convergence_time(traj: Trajectory) -> float | None:
     speed = np.linalg.norm(traj.payload_velocity, axis=1)
-    v = traj.target_speed
-    bad = np.abs(speed - v) > SPEED_TOLERANCE * max(v, 1e-9)
-    bad |= np.abs(direction_error_deg(traj.payload_velocity, traj.target_heading)) > DIRECTION_TOLERANCE_DEG
+    v = traj.target_speeds
+    bad = np.abs(speed - v) > SPEED_TOLERANCE * np.maximum(v, 1e-9)
+    bad |= np.abs(direction_error_deg(traj.payload_velocity, traj.target_headings)) > DIRECTION_TOLERANCE_DEG
     if not bad.any():
         return float(traj.time[0])
     last_bad = int(np.flatnonzero(bad)[-1])
@@ -105,7 +115,8 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
     steady = slice(int(len(traj.time) * (1.0 - STEADY_FRACTION)), None)
     vel = traj.payload_velocity[steady]
     speed = np.linalg.norm(vel, axis=1)
-    v_des = max(traj.target_speed, 1e-9)
+    v_des = np.maximum(traj.target_speeds[steady], 1e-9)
+    gamma = traj.target_headings[steady]
     u = np.array([math.cos(traj.target_heading), math.sin(traj.target_heading)])
     offset = traj.payload_position[-1, :2] - traj.payload_position[0, :2]
     force = np.linalg.norm(traj.grasp_forces, axis=-1)
@@ -123,8 +134,8 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         seed=seed,
         converged=converged,
         convergence_time_s=t_conv if converged else None,
-        speed_error_rel=float(np.mean(np.abs(speed - traj.target_speed)) / v_des),
-        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, traj.target_heading)))),
+        speed_error_rel=float(np.mean(np.abs(speed - v_des) / v_des)),
+        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, gamma)))),
         yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[steady] ** 2))),
         lateral_drift_m=float(abs(u[0] * offset[1] - u[1] * offset[0])),
         max_grasp_force_N=float(force.max()),

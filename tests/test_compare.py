@@ -1,0 +1,38 @@
+"""Comparison harness: a parallel run equals a serial run; the report files exist."""
+
+import csv
+import json
+
+from transport_env.cli import main
+from transport_env.compare import run_comparison
+
+
+def _scenario(tmp_path):
+    path = tmp_path / "short.json"
+    path.write_text(json.dumps({"n_robots": 3, "payload_mass": 0.6, "duration_s": 2.0,
+                                "target_heading_deg": -60.0}))
+    return str(path)
+
+
+def test_parallel_run_equals_serial_run(tmp_path):
+    scenario = _scenario(tmp_path)
+    seeds = [0, 1, 2]
+    serial, _ = run_comparison(["naive", "random"], scenario, seeds, workers=1, progress=False)
+    parallel, _ = run_comparison(["naive", "random"], scenario, seeds, workers=2, progress=False)
+    assert [r.metrics for r in serial] == [r.metrics for r in parallel]
+    assert [(r.policy, r.metrics.seed) for r in serial] == [
+        (p, s) for p in ("naive", "random") for s in seeds
+    ]
+
+
+def test_compare_writes_csv_summary_and_plots(tmp_path):
+    out = tmp_path / "out"
+    assert main(["compare", "--policies", "zero,naive", "--suite", _scenario(tmp_path),
+                 "--episodes", "2", "--out", str(out), "--no-progress"]) == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [(r["policy"], r["seed"]) for r in rows] == [("zero", "0"), ("zero", "1"),
+                                                        ("naive", "0"), ("naive", "1")]
+    summary = (out / "summary.md").read_text()
+    assert "| zero | 2 |" in summary and "transport compare --policies zero,naive" in summary
+    assert (out / "metrics.png").stat().st_size > 10_000
+    assert (out / "trajectories.png").stat().st_size > 10_000

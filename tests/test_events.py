@@ -1,0 +1,78 @@
+"""Schedules, motor failures and mass changes are config fields the env applies."""
+
+import math
+
+import numpy as np
+import pytest
+
+import transport_env
+from transport_env import ConfigError, TransportConfig
+from transport_env.config import MassChange, MotorFailure
+
+
+def test_schedule_changes_the_observed_target():
+    config = TransportConfig.with_schedule(
+        [{"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 0.0},
+         {"start_s": 0.5, "target_speed": 0.1, "target_heading_deg": 90.0}],
+        n_robots=3, payload_mass=0.6, layout="explicit",
+        placements=[{"grasp_point": [0.5 * math.cos(a), 0.5 * math.sin(a)], "arm_angle_deg": 0.0,
+                     "heading_deg": math.degrees(a) + 180.0} for a in (0.0, 2.1, 4.2)],
+    )
+    env = transport_env.parallel_env(config=config)
+    obs, _ = env.reset(seed=0)
+    idx = transport_env.OBS_INDEX
+    assert obs["robot_0"][idx["target_speed"]] == np.float32(0.2)
+    # robot_0 faces 180 deg: relative to a 0 deg target its heading is 180 deg
+    assert math.isclose(obs["robot_0"][idx["cos_heading"]], -1.0, abs_tol=1e-6)
+    for _ in range(50):
+        obs, *_ = env.step({a: np.zeros(3) for a in env.agents})
+    assert obs["robot_0"][idx["target_speed"]] == np.float32(0.1)
+    # against a 90 deg target, a robot facing 180 deg sits at +90 deg
+    assert math.isclose(obs["robot_0"][idx["sin_heading"]], 1.0, abs_tol=1e-3)
+    assert math.isclose(env.target_heading, math.pi / 2)
+
+
+def test_schedule_must_start_at_zero_and_match_the_target():
+    with pytest.raises(ConfigError, match=r"schedule\[0\].start_s must be 0"):
+        TransportConfig.with_schedule([{"start_s": 1.0, "target_speed": 0.2, "target_heading_deg": 0}])
+    with pytest.raises(ConfigError, match="must equal schedule"):
+        TransportConfig(schedule=[{"start_s": 0.0, "target_speed": 0.1, "target_heading_deg": 0}])
+
+
+def test_failed_motors_apply_no_torque_after_the_failure():
+    env = transport_env.parallel_env(n_robots=3, payload_mass=0.6,
+                                     motor_failures=(MotorFailure(robot=1, time_s=0.05),))
+    env.reset(seed=0)
+    full = {a: np.ones(3) for a in env.agents}
+    env.step(full)
+    assert np.all(env.data.ctrl[env.physics.actuators[1]] == 1.0)
+    for _ in range(5):
+        env.step(full)
+    assert np.all(env.data.ctrl[env.physics.actuators[1]] == 0.0)
+    assert np.all(env.data.ctrl[env.physics.actuators[0]] == 1.0)
+    assert env.physics.grasp_residuals()[1] < 2e-3  # still holding on
+
+
+def test_mass_change_scales_the_payload_and_is_undone_at_reset():
+    env = transport_env.parallel_env(n_robots=4, payload_mass=0.6, layout="even",
+                                     mass_change=MassChange(time_s=0.1, factor=2.0))
+    body = env.physics.payload_body
+    env.reset(seed=0)
+    for _ in range(30):
+        env.step({a: np.zeros(3) for a in env.agents})
+    assert math.isclose(env.model.body_mass[body], 1.2)
+    for _ in range(100):
+        env.step({a: np.zeros(3) for a in env.agents})
+    assert math.isclose(env.global_state().grasp_forces[:, 2].sum(), 1.2 * 9.81, rel_tol=2e-3)
+    env.reset(seed=0)
+    assert math.isclose(env.model.body_mass[body], 0.6)
+
+
+def test_mass_change_beyond_capacity_is_refused():
+    with pytest.raises(ConfigError, match="mass_change.factor"):
+        TransportConfig(n_robots=2, payload_mass=0.6, mass_change={"time_s": 1.0, "factor": 2.0})
+
+
+def test_motor_failure_of_a_missing_robot_is_refused():
+    with pytest.raises(ConfigError, match=r"motor_failures\[\].robot must be in \[0, 2\]"):
+        TransportConfig(n_robots=3, payload_mass=0.6, motor_failures=[{"robot": 5, "time_s": 1.0}])
