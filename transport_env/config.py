@@ -283,9 +283,7 @@ class TransportConfig:
     @classmethod
     def with_schedule(cls, legs, **fields: Any) -> TransportConfig:
         """A config whose target follows ``legs`` (Segments or dicts)."""
-        legs = tuple(_coerce(Segment, leg, "schedule[]") for leg in legs)
-        return cls(schedule=legs, target_speed=legs[0].target_speed,
-                   target_heading_deg=legs[0].target_heading_deg, **fields)
+        return cls(**schedule_fields(legs), **fields)
 
     def target_at(self, time_s: float) -> tuple[float, float]:
         """(v_des m/s, gamma rad) in force at ``time_s``."""
@@ -376,6 +374,15 @@ class TransportConfig:
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict that ``from_dict`` turns back into an equal config."""
         return dataclasses.asdict(self)
+
+
+def schedule_fields(legs) -> dict[str, Any]:
+    """The config fields for a schedule of ``legs``: the legs and the first leg's target."""
+    legs = tuple(_coerce(Segment, leg, "schedule[]") for leg in legs)
+    if not legs:
+        raise ConfigError("schedule must have at least one leg, or be null")
+    return {"schedule": legs, "target_speed": legs[0].target_speed,
+            "target_heading_deg": legs[0].target_heading_deg}
 
 
 def _coerce(cls: type, value: Any, prefix: str) -> Any:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from transport_env.config import TransportConfig
+from transport_env.config import TransportConfig, schedule_fields
 from transport_env.errors import ConfigError
 
 
@@ -132,6 +132,37 @@ register(Scenario("random-large", "N=9-16, random payload shape/mass/CoM/heading
 register(Scenario("robust", "N=2-16, every payload shape, 0.1-0.4 kg per robot, CoM offsets, "
                   "any heading, random layouts, 40 s (the controller's robustness suite)",
                   lambda seed: random_config(seed, (2, 16))))
+
+
+STRESS_DURATION_S = 60.0
+WAYPOINT_LEGS = (
+    {"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 30.0},
+    {"start_s": 30.0, "target_speed": 0.15, "target_heading_deg": 90.0},
+    {"start_s": 60.0, "target_speed": 0.2, "target_heading_deg": -30.0},
+)
+
+
+def _stress(**changes) -> Callable[[int], TransportConfig]:
+    base = paper_config().replace(duration_s=STRESS_DURATION_S)
+    config = base.replace(**changes)
+    return lambda seed: config
+
+
+_CAPACITY = paper_config().robot.payload_capacity * paper_config().n_robots
+register(Scenario("heavy", f"paper scenario with the payload at the robots' capacity "
+                  f"({_CAPACITY:g} kg for 8), inertia scaled alike, 60 s",
+                  _stress(payload_mass=_CAPACITY, payload_inertia=0.33 * _CAPACITY)))
+register(Scenario("noisy", "paper scenario with sensor noise (obs_noise=1: heading 1 deg, yaw rate "
+                  "0.02 rad/s, speed 0.005 m/s, arm 0.5 deg, arm rate 0.02 rad/s), 60 s",
+                  _stress(obs_noise=1.0)))
+register(Scenario("robot-failure", "paper scenario; robot_0's motors go limp at t=20 s, it keeps "
+                  "holding the payload, 60 s",
+                  _stress(motor_failures=({"robot": 0, "time_s": 20.0},))))
+register(Scenario("mass-change", "paper scenario; the payload's mass and inertia double at t=30 s, 60 s",
+                  _stress(mass_change={"time_s": 30.0, "factor": 2.0})))
+register(Scenario("waypoints", "three straight legs: 0.2 m/s at 30 deg, 0.15 m/s at 90 deg from "
+                  "t=30 s, 0.2 m/s at -30 deg from t=60 s; 90 s",
+                  _stress(duration_s=90.0, **schedule_fields(WAYPOINT_LEGS))))
 
 
 def get_scenario(name_or_path: str) -> Scenario:
