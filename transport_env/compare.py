@@ -22,7 +22,8 @@ from transport_env.scenarios import get_scenario
 
 CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "speed_error_rel",
               "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
-              "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "wall_time_s")
+              "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
+              "wall_time_s")
 PLOTTED_METRICS = (
     ("convergence_time_s", "convergence time [s]"),
     ("speed_error_rel", "speed error (rel.)"),
@@ -110,11 +111,12 @@ def _median(values: list[float]) -> float:
 def summary_table(rows: list[EpisodeRow]) -> str:
     """A markdown table, one line per policy, then the failure breakdown."""
     policies = list(dict.fromkeys(r.policy for r in rows))
+    events = any(r.metrics.recovery_time_s is not None for r in rows)
     lines = [
         "| policy | episodes | success | median conv. time [s] | median speed err. | "
         "median dir. err. [deg] | median yaw-rate RMS [rad/s] | median peak grasp force [N] | "
-        "median effort |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "median effort |" + (" recovered | median recovery [s] |" if events else ""),
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
     ]
     failures: dict[str, dict[str, int]] = {}
     for p in policies:
@@ -127,6 +129,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
             f"{_median([m.yaw_rate_rms for m in ms]):.4f} | "
             f"{_median([m.max_grasp_force_N for m in ms]):.2f} | "
             f"{_median([m.effort for m in ms]):.3f} |"
+            + (_recovery_cells(ms) if events else "")
         )
         counts: dict[str, int] = {}
         for m in ms:
@@ -138,6 +141,11 @@ def summary_table(rows: list[EpisodeRow]) -> str:
         text = ", ".join(f"{k}: {v}" for k, v in sorted(failures[p].items())) or "none"
         lines.append(f"| {p} | {text} |")
     return "\n".join(lines) + "\n"
+
+
+def _recovery_cells(ms: list[EpisodeMetrics]) -> str:
+    rec = [m.recovery_time_s for m in ms if m.recovery_time_s is not None]
+    return f" {len(rec)}/{len(ms)} | {_median(rec):.1f} |"
 
 
 def plot_metrics(rows: list[EpisodeRow], path: Path) -> None:

@@ -80,9 +80,20 @@ def run_episode(
         diagnostics={k: np.asarray(v) for k, v in diag.items()},
         termination_reason=reason,
         arm_limit=config.robot.arm_limit,
+        event_times=event_times(config),
     )
     metrics = episode_metrics(traj, seed)
     return EpisodeResult(metrics, traj if record else None, time.perf_counter() - start)
+
+
+def event_times(config: TransportConfig) -> tuple[float, ...]:
+    """Times at which the task changes under the robots: the metrics' recovery events."""
+    times = [f.time_s for f in config.motor_failures]
+    if config.mass_change is not None:
+        times.append(config.mass_change.time_s)
+    if config.schedule is not None:
+        times += [leg.start_s for leg in config.schedule[1:]]
+    return tuple(sorted(set(times)))
 
 
 def _state_row(env: TransportEnv, gs) -> tuple:

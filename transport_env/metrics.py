@@ -15,6 +15,11 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     effort: mean over time and robots of the squared normalised action, summed over
         the three motors (0 = idle, 3 = every motor at full torque all the time).
     max_abs_arm_deg: the largest |phi| reached by any robot.
+    recovery_time_s: for episodes with events (a mass change, a motor failure, the start
+        of a new schedule leg), the longest over events of the time from the event
+        until |v| stays within ``SPEED_TOLERANCE`` of v_des and its direction within
+        ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of gamma, up to the next event or the end.
+        None if there are no events or the payload never recovers from one.
     failure: None if converged, else the first that applies of the env's termination
         reason (tip_over, payload_drop, unstable), ``arm_at_limit`` (an arm within
         ``ARM_LIMIT_MARGIN_DEG`` of its joint limit at the end: the manifold is
@@ -32,6 +37,7 @@ SPEED_TOLERANCE = 0.05
 DIRECTION_TOLERANCE_DEG = 2.0
 STEADY_FRACTION = 0.25
 ARM_LIMIT_MARGIN_DEG = 1.0
+RECOVERY_DIRECTION_TOLERANCE_DEG = 3.0
 ARM_AT_LIMIT = "arm_at_limit"
 NOT_CONVERGED = "not_converged"
 
@@ -56,6 +62,7 @@ class Trajectory:
     target_headings: np.ndarray  # (T,) gamma, rad
     termination_reason: str | None
     arm_limit: float
+    event_times: tuple[float, ...] = ()  # mass changes, motor failures, schedule legs after the first
 
     @property
     def target_speed(self) -> float:
@@ -82,6 +89,7 @@ class EpisodeMetrics:
     effort: float
     max_abs_arm_deg: float
     failure: str | None
+    recovery_time_s: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -107,6 +115,34 @@ def convergence_time(traj: Trajectory) -> float | None:
     if last_bad + 1 >= len(traj.time):
         return None
     return float(traj.time[last_bad + 1])
+
+
+def settling_time(traj: Trajectory, start_s: float, end_s: float,
+                  direction_tolerance_deg: float = RECOVERY_DIRECTION_TOLERANCE_DEG) -> float | None:
+    """Time after ``start_s`` from which speed and direction stay in tolerance until ``end_s``."""
+    window = (traj.time >= start_s) & (traj.time < end_s)
+    if not window.any():
+        return None
+    t = traj.time[window]
+    vel = traj.payload_velocity[window]
+    v = traj.target_speeds[window]
+    bad = np.abs(np.linalg.norm(vel, axis=1) - v) > SPEED_TOLERANCE * np.maximum(v, 1e-9)
+    bad |= np.abs(direction_error_deg(vel, traj.target_headings[window])) > direction_tolerance_deg
+    if not bad.any():
+        return 0.0
+    last_bad = int(np.flatnonzero(bad)[-1])
+    if last_bad + 1 >= len(t):
+        return None
+    return float(t[last_bad + 1] - start_s)
+
+
+def recovery_time(traj: Trajectory) -> float | None:
+    events = sorted(traj.event_times)
+    if not events:
+        return None
+    ends = [*events[1:], float(traj.time[-1]) + 1.0]
+    times = [settling_time(traj, start, end) for start, end in zip(events, ends, strict=True)]
+    return None if any(t is None for t in times) else max(times)
 
 
 def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
@@ -143,4 +179,5 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         effort=float(np.mean(np.sum(traj.actions**2, axis=-1))),
         max_abs_arm_deg=max_arm,
         failure=failure,
+        recovery_time_s=recovery_time(traj),
     )

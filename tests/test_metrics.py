@@ -1,0 +1,73 @@
+"""The metrics on synthetic trajectories whose answers are known."""
+
+import math
+
+import numpy as np
+import pytest
+
+from transport_env.metrics import (
+    ARM_AT_LIMIT,
+    NOT_CONVERGED,
+    Trajectory,
+    convergence_time,
+    episode_metrics,
+    recovery_time,
+)
+
+DT = 0.01
+
+
+def _traj(speed, heading_deg, gamma_deg=30.0, v_des=0.2, arm_deg=10.0, events=(), reason=None):
+    t = np.arange(1, len(speed) + 1) * DT
+    ang = np.radians(heading_deg)
+    vel = np.stack([speed * np.cos(ang), speed * np.sin(ang)], axis=1)
+    pos = np.concatenate([np.cumsum(vel * DT, axis=0), np.zeros((len(t), 1))], axis=1)
+    n = 2
+    return Trajectory(
+        time=t, payload_position=pos, payload_velocity=vel, payload_yaw=np.zeros(len(t)),
+        payload_yaw_rate=np.full(len(t), 0.01), robot_positions=np.zeros((len(t), n, 2)),
+        robot_headings=np.zeros((len(t), n)), forward_speeds=np.zeros((len(t), n)),
+        arm_angles=np.full((len(t), n), math.radians(arm_deg)), grasp_forces=np.ones((len(t), n, 3)),
+        actions=np.full((len(t), n, 3), 0.5), diagnostics={},
+        target_speeds=np.full(len(t), v_des), target_headings=np.full(len(t), math.radians(gamma_deg)),
+        termination_reason=reason, arm_limit=math.radians(81.0), event_times=tuple(events),
+    )
+
+
+def test_convergence_time_is_when_the_payload_enters_the_band_for_good():
+    speed = np.full(1000, 0.2)
+    speed[:300] = 0.1  # slow for 3 s
+    speed[500] = 0.15  # one excursion at 5.01 s
+    traj = _traj(speed, np.full(1000, 30.0))
+    assert math.isclose(convergence_time(traj), 5.02)
+    m = episode_metrics(traj, seed=3)
+    assert m.converged and m.failure is None and m.seed == 3
+    assert m.speed_error_rel == pytest.approx(0.0, abs=1e-12)
+    assert m.heading_error_deg == pytest.approx(0.0, abs=1e-9)
+    assert m.yaw_rate_rms == pytest.approx(0.01)
+    assert m.effort == pytest.approx(0.75)
+    assert m.max_grasp_force_N == pytest.approx(math.sqrt(3))
+
+
+def test_direction_error_and_lateral_drift():
+    traj = _traj(np.full(1000, 0.2), np.full(1000, 33.0))  # 3 deg off, for 10 s at 0.2 m/s
+    m = episode_metrics(traj, seed=0)
+    assert not m.converged and m.failure == NOT_CONVERGED
+    assert m.heading_error_deg == pytest.approx(3.0)
+    travelled = 0.2 * 999 * DT  # from the first recorded sample to the last
+    assert m.lateral_drift_m == pytest.approx(travelled * math.sin(math.radians(3.0)), rel=1e-9)
+
+
+def test_failures_are_named():
+    assert episode_metrics(_traj(np.full(100, 0.05), np.full(100, 30.0), arm_deg=80.5), 0).failure == ARM_AT_LIMIT
+    assert episode_metrics(_traj(np.full(100, 0.2), np.full(100, 30.0), reason="tip_over"), 0).failure == "tip_over"
+
+
+def test_recovery_time_after_an_event():
+    speed = np.full(2000, 0.2)
+    speed[1000:1400] = 0.17  # 15% slow for 4 s after an event at 10 s
+    traj = _traj(speed, np.full(2000, 30.0), events=(10.0,))
+    assert recovery_time(traj) == pytest.approx(4.0, abs=DT)
+    speed[1990] = 0.1
+    assert recovery_time(_traj(speed, np.full(2000, 30.0), events=(10.0,))) is None
+    assert recovery_time(_traj(speed, np.full(2000, 30.0))) is None
