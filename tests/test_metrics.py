@@ -59,8 +59,10 @@ def test_direction_error_and_lateral_drift():
 
 
 def test_failures_are_named():
-    assert episode_metrics(_traj(np.full(100, 0.05), np.full(100, 30.0), arm_deg=80.5), 0).failure == ARM_AT_LIMIT
-    assert episode_metrics(_traj(np.full(100, 0.2), np.full(100, 30.0), reason="tip_over"), 0).failure == "tip_over"
+    at_limit = _traj(np.full(100, 0.05), np.full(100, 30.0), arm_deg=80.5)
+    assert episode_metrics(at_limit, 0).failure == ARM_AT_LIMIT
+    tipped = _traj(np.full(100, 0.2), np.full(100, 30.0), reason="tip_over")
+    assert episode_metrics(tipped, 0).failure == "tip_over"
 
 
 def test_recovery_time_after_an_event():
@@ -68,6 +70,8 @@ def test_recovery_time_after_an_event():
     speed[1000:1400] = 0.17  # 15% slow for 4 s after an event at 10 s
     traj = _traj(speed, np.full(2000, 30.0), events=(10.0,))
     assert recovery_time(traj) == pytest.approx(4.0, abs=DT)
-    speed[1990] = 0.1
+    speed[1990] = 0.1  # a late excursion: recovered only after it
+    assert recovery_time(_traj(speed, np.full(2000, 30.0), events=(10.0,))) == pytest.approx(9.92)
+    speed[-1] = 0.1  # out of band at the very end: never recovered
     assert recovery_time(_traj(speed, np.full(2000, 30.0), events=(10.0,))) is None
     assert recovery_time(_traj(speed, np.full(2000, 30.0))) is None
