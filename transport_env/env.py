@@ -134,6 +134,13 @@ class TransportEnv(ParallelEnv):
     ``TransportConfig`` fields; given with ``config`` they override it.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
 
+    ## Events
+    ``schedule`` switches the target (speed and direction) at given times; the
+    observations and the reward follow the leg in force. ``motor_failures`` zero a
+    robot's motor commands from a given time (the agent still acts; its commands are
+    ignored, and its arm keeps holding on). ``mass_change`` scales the payload's mass and
+    inertia at a given time; ``reset`` restores them.
+
     ## Global state
     ``state()`` is a flat float32 vector named by ``state_fields(N)`` (payload pose
     and velocity, robot poses, grasp forces); ``global_state()`` returns the same as a
