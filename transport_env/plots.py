@@ -51,7 +51,8 @@ def plot_time_series(traj: Trajectory, path: str | Path, window_s: float = TIME_
     robot (paper Fig. 5)."""
     keep = traj.time <= traj.time[0] + window_s
     t = traj.time[keep]
-    heading_deg = np.degrees(traj.robot_headings[keep])
+    # Unwrapped in time, so a robot crossing +-180 deg draws a curve, not a jump.
+    heading_deg = np.degrees(np.unwrap(traj.robot_headings[keep], axis=0))
     right = [
         ("speed xi_dot [m/s]", traj.forward_speeds[keep]),
         ("heading theta [deg]", heading_deg),
