@@ -42,7 +42,8 @@ def test_tip_over_ends_the_episode_with_its_name():
     assert info["robot_0"]["termination_reason"] == "tip_over"
 
 
-def test_blow_up_ends_the_episode_as_unstable_without_nan():
+def test_blow_up_ends_the_episode_as_unstable_without_nan(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working directory
     env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, layout="even")
     obs0, _ = env.reset(seed=0)
     env.data.qvel[:] = np.nan  # what a diverged integrator leaves behind
@@ -56,7 +57,8 @@ def test_blow_up_ends_the_episode_as_unstable_without_nan():
     assert env.physics.is_finite()
 
 
-def test_huge_velocity_is_unstable():
+def test_huge_velocity_is_unstable(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     env = transport_env.parallel_env(n_robots=3, payload_mass=0.6, layout="even")
     env.reset(seed=0)
     env.data.qvel[env.physics.payload_dof] = 1e6
