@@ -60,7 +60,10 @@ rate (rad/s). The target speed is a command, not a measurement, and is never noi
 
 
 def observation_space(config: TransportConfig) -> spaces.Box:
-    arm = config.robot.arm_limit
+    # The arm's joint stop is soft: under load it is pressed a fraction of a degree past
+    # arm_limit. The bound is the singular +-90 deg instead, so the observation reports
+    # the true angle rather than hiding the overshoot.
+    arm = math.pi / 2
     low = np.array([-1, -1, -MAX_YAW_RATE, -MAX_FORWARD_SPEED, -arm, -MAX_ARM_RATE, 0.0])
     high = np.array([1, 1, MAX_YAW_RATE, MAX_FORWARD_SPEED, arm, MAX_ARM_RATE, MAX_TARGET_SPEED])
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)

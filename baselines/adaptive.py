@@ -1,0 +1,330 @@
+"""The paper's decentralized adaptive controller (eqs. 20, 27, 28): the reference policy.
+
+Locality. Each robot runs its own copy from its own observation only: heading relative to
+the target direction (cos/sin), yaw rate, forward speed, arm angle, arm rate and target
+speed, read by name through ``OBS_INDEX``. It knows its own geometry (wheel radius, half
+track, arm length), its motor limits and a nominal guess of its own masses (``RobotSpec``),
+used only for ``Theta_hat(0)``, the adaptation-gain scaling and the parameter bounds. It
+never sees the payload, N, the other robots or ``env.state()``; it keeps its own
+``Theta_hat_i``, its role and its own clock (steps since its first ``act``). ``act``
+evaluates all robots in one batch, row-wise: robot i's action depends only on robot i's
+observation and state (``tests/test_adaptive.py`` checks this).
+
+Per robot and control step (``dt = control_dt``), ``theta`` the heading relative to the
+target direction, ``l`` the arm length, ``v`` the target speed:
+
+1. Manifold (eq. 20): ``s = q_dot - q_dot_r`` with
+   ``q_dot_r = [v cos(theta + phi) / cos(phi), -sigma v sin(theta) / (l cos(phi)), 0]``;
+   ``q_ddot_r`` is its analytic time derivative using the measured ``theta_dot``,
+   ``phi_dot``. ``sigma = +1`` for pushers, ``-1`` for pullers (backward manoeuvre).
+2. Control (eq. 27): ``tau = -K s + Y Theta_hat`` (``+ y0`` for the paper's P = 3
+   parameterisation), motor torques ``tau* = T^T tau`` (DESIGN.md trap 1: the paper's
+   ``T^{-1}`` is dimensionally wrong), normalised by the motor limits, clipped to [-1, 1].
+3. Adaptation (eq. 28): ``Theta_hat += -Gamma Y^T s dt`` (explicit Euler at ``dt``), with
+   ``Gamma`` scaled per parameter (``baselines.gains``).
+
+Backward manoeuvre (footnote 1; DESIGN.md trap 4). A robot whose first observed
+``|theta| > pi/2`` is a *puller*, the others *pushers*; fixed at the first ``act`` after
+``reset``.
+
+* ``backward="stabilised"`` (default). A puller drives backward: desired speed ``-v``,
+  desired heading ``theta - pi``. Its speed reference ``(-v) cos(theta - pi + phi) /
+  cos(phi)`` equals ``v cos(theta + phi) / cos(phi)``: the arm-direction component of the
+  grasp point's velocity must equal the payload's whatever the robot does, so the xi
+  reference stays the kinematically consistent one. Its heading reference is
+  ``-(v / (l cos(phi))) sin(theta - pi)`` with the positive gain ``v / (l cos(phi))``
+  (``sigma = -1``), which makes ``theta = pi`` the stable equilibrium of eq. (23) instead
+  of ``theta = 0``. At ``theta = pi`` both references agree with the consistent ones
+  (``theta_dot_r = 0``, ``xi_dot_r = -v``): the paper's steady state, pullers at
+  ``gamma - 180 deg`` moving at ``-v``. During the turn the puller's heading reference is
+  not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
+  transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
+  heading change. A puller that starts far from ``pi`` therefore needs a large arm swing
+  and may reach its joint limit, where the manifold is unreachable (DESIGN.md trap 6,
+  failure mode "arm at limit").
+* ``backward="literal"``. The footnote read literally: ``v -> -v`` and ``theta -> theta -
+  pi`` substituted in eq. (20). The two sign changes cancel, the reference is eq. (20)
+  for everyone (``sigma = +1``), and there are no pullers. ``theta = pi`` is an unstable
+  equilibrium: a robot that starts facing away swings round its grasp point (a pushed
+  trailer) until it faces the target. With the default gains 15 of 20 layouts converged
+  (all robots at ``gamma``), against 18 of 20 for ``"stabilised"``.
+* ``roles="arm_aware"`` (option; default ``"paper"``): a robot with ``|theta| > pi/2``
+  becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+ ratio * (pi -
+  |theta0|)`` stays inside the arm range less a margin; otherwise it is a pusher. It
+  keeps arms further from their limits; it converged in 18 of 20 layouts as well, but
+  not the same 18.
+
+Additions to the paper's law, each a documented switch (defaults in brackets):
+
+* ``ramp_s`` [3.0]: the speed reference ramps from 0 to ``v`` (smoothstep, its
+  derivative is in ``q_ddot_r``) over the robot's own first ``ramp_s`` seconds, while a
+  puller's heading reference uses the full ``v`` from the start, so that pullers turn
+  before the payload gets going (the arm swing above shrinks towards ``1 x`` the turn).
+  ``0`` is the paper's step in ``v``: with the default gains 8 of 20 layouts converged
+  without the ramp, 18 of 20 with it.
+* ``friction`` ["measured"]: the friction columns of ``Y`` use the measured ``q_dot``,
+  as eq. (26) writes ``N(q, q_dot)``. ``"reference"`` uses ``q_dot_r`` (Slotine-Li),
+  which adds ``-s^T N s`` of damping and turns a wrong friction estimate into a bias
+  instead of a feedback; with the default gains it converged in 17 of 20 layouts
+  (default: 18 of 20), a little faster. Leaving friction out of ``N`` altogether
+  (exact masses, no adaptation) holds the payload at 0.086 m/s instead of 0.2.
+* ``bounds`` [(0.1, 10)]: parameter projection, ``Theta_hat`` clipped to ``[0.1, 10] x``
+  nominal (with diagonal ``Gamma`` and the true ``Theta`` inside the box, this projection
+  keeps ``V_dot <= -s^T K s``); ``None`` is the pure eq. (28).
+* ``freeze_margin_deg`` [3.0] and ``freeze_on_saturation`` [True]: adaptation pauses for
+  a robot whose arm is within the margin of its limit or whose motors saturate. There the
+  manifold is unreachable (and eq. 27 is not what the motors apply), and eq. (28) would
+  integrate ``s`` without bound. A heuristic anti-windup, outside the Lyapunov argument.
+  Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
+* ``adapt=False`` or a zero ``gamma``/``Gamma``: fixed parameters (the "fixed-gain"
+  baseline).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from baselines.dynamics import RobotParams, make_parameterisation, motor_torques
+from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
+from transport_env.observation import OBS_INDEX
+from transport_env.robot import RobotSpec
+
+BACKWARD_MODES = ("stabilised", "literal")
+FRICTION_MODES = ("measured", "reference")
+ROLE_RULES = ("paper", "arm_aware")
+_GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
+
+_I = OBS_INDEX
+
+
+class AdaptiveController:
+    """Decentralized adaptive controller; implements ``transport_env.Policy``.
+
+    Args:
+        spec: the robot design (geometry, motor limits, nominal masses).
+        control_dt: control period, s; eq. (28) is integrated at this step.
+        gains: a ``Gains`` set (default ``DEFAULT_GAINS``).
+        backward: ``"stabilised"`` or ``"literal"`` (module docstring).
+        theta0: initial estimate ``Theta_hat(0)`` (length P); default
+            ``gains.initial_factor * nominal``.
+        nominal: the nominal ``RobotParams`` (default: from ``spec``).
+        adapt: False freezes ``Theta_hat`` (same as zero adaptation gains).
+        friction, bounds, freeze_margin_deg, freeze_on_saturation, ramp_s, roles,
+        arm_budget_ratio, arm_budget_margin_deg: see the module docstring.
+
+    Attributes:
+        last: per agent, the last step's ``s``, ``tau`` (q coordinates), ``q_dot_r`` and
+            ``q_ddot_r``, for logging.
+    """
+
+    def __init__(self, spec: RobotSpec, control_dt: float, gains: Gains | None = None,
+                 backward: str = "stabilised", theta0=None, nominal: RobotParams | None = None,
+                 adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
+                 freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
+                 ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
+                 arm_budget_margin_deg: float = 10.0):
+        if backward not in BACKWARD_MODES:
+            raise ValueError(f"backward must be one of {BACKWARD_MODES}, got {backward!r}")
+        if friction not in FRICTION_MODES:
+            raise ValueError(f"friction must be one of {FRICTION_MODES}, got {friction!r}")
+        if roles not in ROLE_RULES:
+            raise ValueError(f"roles must be one of {ROLE_RULES}, got {roles!r}")
+        if not (math.isfinite(control_dt) and control_dt > 0):
+            raise ValueError(f"control_dt must be positive, got {control_dt!r}")
+        if not (math.isfinite(ramp_s) and ramp_s >= 0):
+            raise ValueError(f"ramp_s must be >= 0, got {ramp_s!r}")
+        self.spec = spec
+        self.dt = float(control_dt)
+        self.gains = gains or DEFAULT_GAINS
+        self.backward = backward
+        self.friction = friction
+        self.roles = roles
+        self.ramp_s = float(ramp_s)
+        self.params = nominal or RobotParams.from_spec(spec)
+        self.param = make_parameterisation(self.gains.parameterisation, self.params)
+        p = self.param.size
+        nominal_theta = self.param.nominal()
+        self.theta0 = (np.asarray(theta0, dtype=float) if theta0 is not None
+                       else self.gains.initial_factor * nominal_theta)
+        if self.theta0.shape != (p,):
+            raise ValueError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
+        self.K = np.asarray(self.gains.K, dtype=float)
+        if self.gains.Gamma is not None:
+            Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (p,)).copy()
+        else:
+            Gamma = np.broadcast_to(np.asarray(self.gains.gamma, dtype=float), (p,)) * nominal_theta**2
+        self.Gamma = Gamma if adapt else np.zeros(p)
+        self.bounds = None
+        if bounds is not None:
+            lo, hi = (float(b) for b in bounds)
+            if not 0 <= lo < 1 < hi:
+                raise ValueError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
+            ends = np.stack([lo * nominal_theta, hi * nominal_theta])
+            self.bounds = (ends.min(axis=0), ends.max(axis=0))
+        self.freeze_limit = (None if freeze_margin_deg is None
+                             else spec.arm_limit - math.radians(freeze_margin_deg))
+        self.freeze_on_saturation = bool(freeze_on_saturation)
+        self.arm_budget_ratio = float(arm_budget_ratio)
+        self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
+        self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
+        self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
+        self._theta_hat: dict[str, np.ndarray] = {}
+        self._sigma: dict[str, float] = {}
+        self._steps: dict[str, int] = {}
+        self.last: dict[str, dict[str, np.ndarray]] = {}
+
+    @classmethod
+    def for_env(cls, env, gains: Gains | str | None = None, **kwargs) -> AdaptiveController:
+        """Build from ``env.config.robot`` and ``env.config.control_dt``, nothing else.
+
+        ``gains``: a ``Gains``, or a preset name from ``baselines.gains.GAIN_PRESETS``
+        (``"default"``, ``"paper"``, ``"fixed"``). ``kwargs`` are constructor arguments or
+        ``Gains`` fields (``K``, ``gamma``, ``Gamma``, ``parameterisation``,
+        ``initial_factor``) that override ``gains``. The target speed is read from each
+        observation at run time.
+        """
+        if isinstance(gains, str):
+            if gains not in GAIN_PRESETS:
+                raise ValueError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
+            gains = GAIN_PRESETS[gains]
+        changes = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIN_FIELDS}
+        gains = gains or DEFAULT_GAINS
+        if changes:
+            if "Gamma" in changes and "gamma" not in changes:
+                changes["gamma"] = None
+            if "gamma" in changes and "Gamma" not in changes:
+                changes["Gamma"] = None
+            gains = gains.replace(**changes)
+        return cls(env.config.robot, env.config.control_dt, gains=gains, **kwargs)
+
+    # ------------------------------------------------------------------ Policy
+    def reset(self, seed: int | None = None) -> None:
+        """Forget every robot's estimate, role and clock (the controller is deterministic)."""
+        self._theta_hat.clear()
+        self._sigma.clear()
+        self._steps.clear()
+        self.last.clear()
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        if not agents:
+            return {}
+        obs = np.asarray([observations[a] for a in agents], dtype=float)
+        for a, o in zip(agents, obs, strict=True):
+            if a not in self._theta_hat:
+                self._theta_hat[a] = self.theta0.copy()
+                self._sigma[a] = self._role_sign(o)
+                self._steps[a] = 0
+        theta_hat = np.stack([self._theta_hat[a] for a in agents])
+        sigma = np.array([self._sigma[a] for a in agents])
+        elapsed = np.array([self._steps[a] * self.dt for a in agents])
+        u, theta_hat, log = self._step(obs, sigma, theta_hat, elapsed)
+        out = {}
+        for k, a in enumerate(agents):
+            self._theta_hat[a] = theta_hat[k]
+            self._steps[a] += 1
+            self.last[a] = {name: value[k] for name, value in log.items()}
+            out[a] = u[k].astype(np.float32)
+        return out
+
+    # ------------------------------------------------------------------ inspection
+    def theta_hat(self, agent: str) -> np.ndarray:
+        """The current estimate of ``agent`` (order ``parameter_names``)."""
+        return self._theta_hat[agent].copy()
+
+    def role(self, agent: str) -> str:
+        """``"pusher"`` or ``"puller"`` (decided at the first ``act`` after ``reset``)."""
+        return "puller" if self._sigma[agent] < 0 else "pusher"
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return self.param.names
+
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """The last step's manifold errors, one entry per agent in ``act`` order (the
+        evaluation harness records these for the paper's Fig. 5)."""
+        s = np.stack([self.last[a]["s"] for a in self.last])
+        return {"s_xi": s[:, 0], "s_theta": s[:, 1], "s_phi": s[:, 2]}
+
+    # ------------------------------------------------------------------ internals
+    def _role_sign(self, obs: np.ndarray) -> float:
+        if self.backward == "literal" or obs[_I["cos_heading"]] >= 0.0:  # |theta| <= pi/2
+            return 1.0
+        if self.roles == "arm_aware":
+            theta = math.atan2(obs[_I["sin_heading"]], obs[_I["cos_heading"]])
+            turn = math.pi - abs(theta)  # heading change to reach +-pi
+            phi_end = obs[_I["arm_angle"]] - math.copysign(self.arm_budget_ratio * turn, theta)
+            if abs(phi_end) > self.arm_budget_limit:
+                return 1.0
+        return -1.0
+
+    def references(self, obs: np.ndarray, sigma: np.ndarray, elapsed: np.ndarray | None = None):
+        """``(phi, q_dot, q_dot_r, q_ddot_r)`` for a batch of observations ``(n, 7)``.
+
+        ``sigma``: +1 pusher, -1 puller. ``elapsed``: each robot's own time since its
+        first ``act`` (for the speed ramp; None means no ramp).
+        """
+        c_th, s_th = obs[:, _I["cos_heading"]], obs[:, _I["sin_heading"]]
+        norm = np.hypot(c_th, s_th)  # float32 observations: renormalise
+        norm = np.where(norm > 0, norm, 1.0)
+        c_th, s_th = c_th / norm, s_th / norm
+        th_d = obs[:, _I["yaw_rate"]]
+        xi_d = obs[:, _I["forward_speed"]]
+        phi = obs[:, _I["arm_angle"]]
+        ph_d = obs[:, _I["arm_rate"]]
+        v_full = obs[:, _I["target_speed"]]
+        v, v_dot = v_full, np.zeros_like(v_full)
+        if self.ramp_s > 0 and elapsed is not None:
+            x = np.clip(elapsed / self.ramp_s, 0.0, 1.0)
+            v = v_full * x * x * (3 - 2 * x)  # smoothstep
+            v_dot = v_full * np.where(x < 1, 6 * x * (1 - x) / self.ramp_s, 0.0)
+        puller = sigma < 0
+        v_h = np.where(puller, v_full, v)  # pullers turn at the full-speed rate at once
+        v_h_dot = np.where(puller, 0.0, v_dot)
+        c_ph, s_ph = np.cos(phi), np.sin(phi)
+        inv = 1.0 / c_ph
+        c_thph = c_th * c_ph - s_th * s_ph  # cos(theta + phi)
+        s_thph = s_th * c_ph + c_th * s_ph  # sin(theta + phi)
+        A = c_thph * inv  # cos(theta + phi) / cos(phi)
+        B = s_th * inv  # sin(theta) / cos(phi)
+        A_dot = (-s_thph * (th_d + ph_d) + A * s_ph * ph_d) * inv
+        B_dot = (c_th * th_d + B * s_ph * ph_d) * inv
+        zero = np.zeros_like(v)
+        q_dot = np.stack([xi_d, th_d, ph_d], axis=1)
+        q_dot_r = np.stack([v * A, -sigma * v_h * B / self.l, zero], axis=1)
+        q_ddot_r = np.stack([v * A_dot + v_dot * A, -sigma * (v_h * B_dot + v_h_dot * B) / self.l, zero],
+                            axis=1)
+        return phi, q_dot, q_dot_r, q_ddot_r
+
+    def _step(self, obs, sigma, theta_hat, elapsed):
+        phi, q_dot, q_dot_r, q_ddot_r = self.references(obs, sigma, elapsed)
+        s = q_dot - q_dot_r
+        q_f = q_dot if self.friction == "measured" else q_dot_r
+        Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
+        tau = -self.K * s + np.einsum("nij,nj->ni", Y, theta_hat) + y0
+        tau_star = motor_torques(tau, self.r, self.b)
+        u = np.clip(tau_star / self.limits, -1.0, 1.0)
+        rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
+        frozen = np.zeros(len(s), dtype=bool)
+        if self.freeze_limit is not None:
+            frozen |= np.abs(phi) > self.freeze_limit
+        if self.freeze_on_saturation:
+            frozen |= np.any(np.abs(tau_star) >= self.limits, axis=1)
+        theta_hat = theta_hat + self.dt * np.where(frozen[:, None], 0.0, rate)
+        if self.bounds is not None:
+            theta_hat = np.clip(theta_hat, *self.bounds)
+        log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
+        return u, theta_hat, log
+
+
+class FixedGainController(AdaptiveController):
+    """The manifold controller with adaptation off and the exact nominal parameters
+    (``baselines.gains.FIXED_GAINS``): what a fixed model-based law achieves. The
+    ``"no-adapt"`` preset of ``AdaptiveController`` is the other ablation, the default
+    1.5 x wrong estimate held fixed."""
+
+    @classmethod
+    def for_env(cls, env, gains=None, **kwargs) -> FixedGainController:
+        return super().for_env(env, gains or "fixed", **kwargs)

@@ -1,0 +1,345 @@
+"""The decentralized adaptive controller (``baselines.adaptive``): locality, the control and
+adaptation laws, and closed-loop transport on the paper's scenario (sec. VI)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import transport_env
+from baselines.adaptive import AdaptiveController
+from baselines.dynamics import RobotParams, motor_torques, regressor
+from baselines.gains import DEFAULT_GAINS, PAPER_GAINS, Gains
+from transport_env import OBS_FIELDS, OBS_INDEX, Policy, TransportConfig
+
+PAPER = dict(n_robots=8, payload_mass=1.0, payload_inertia=0.33, target_speed=0.2,
+             target_heading_deg=30.0, layout="random")
+SEED = 2
+"""A paper-scenario layout on which the default controller converges (3 pullers, 5 pushers).
+Other seeds fail by driving an arm to its joint limit: see ``test_seed_suite``."""
+
+
+def _obs(theta=0.3, yaw_rate=0.1, speed=0.05, phi=0.2, phi_rate=-0.3, v=0.2):
+    o = np.zeros(len(OBS_FIELDS), dtype=np.float32)
+    o[OBS_INDEX["cos_heading"]] = math.cos(theta)
+    o[OBS_INDEX["sin_heading"]] = math.sin(theta)
+    o[OBS_INDEX["yaw_rate"]] = yaw_rate
+    o[OBS_INDEX["forward_speed"]] = speed
+    o[OBS_INDEX["arm_angle"]] = phi
+    o[OBS_INDEX["arm_rate"]] = phi_rate
+    o[OBS_INDEX["target_speed"]] = v
+    return o
+
+
+def _random_obs(rng):
+    return _obs(theta=rng.uniform(-math.pi, math.pi), yaw_rate=rng.normal(0, 0.5),
+                speed=rng.normal(0, 0.1), phi=rng.uniform(-1.2, 1.2), phi_rate=rng.normal(0, 0.5))
+
+
+def _stub_env(config: TransportConfig):
+    """Only what ``for_env`` may read: ``config.robot`` and ``config.control_dt``."""
+    return SimpleNamespace(config=SimpleNamespace(robot=config.robot, control_dt=config.control_dt))
+
+
+# ---------------------------------------------------------------------- unit checks
+def test_implements_policy_and_builds_from_config_only():
+    config = TransportConfig(**PAPER)
+    ctrl = AdaptiveController.for_env(_stub_env(config))
+    assert isinstance(ctrl, Policy)
+    ctrl.reset(seed=0)
+    actions = ctrl.act({"robot_0": _obs(), "robot_1": _obs(theta=2.5)})
+    assert set(actions) == {"robot_0", "robot_1"}
+    for a in actions.values():
+        assert a.shape == (3,) and a.dtype == np.float32
+        assert np.all(np.abs(a) <= 1.0)
+    assert ctrl.role("robot_0") == "pusher" and ctrl.role("robot_1") == "puller"
+
+
+def test_drives_the_env_from_observations_only():
+    env = transport_env.parallel_env(**PAPER, duration_s=0.5)
+    ctrl = AdaptiveController.for_env(env)
+    obs, _ = env.reset(seed=SEED)
+    ctrl.reset(seed=SEED)
+    while env.agents:
+        obs, _, term, trunc, _ = env.step(ctrl.act(obs))
+    assert not any(term.values())
+
+
+def test_each_robot_uses_only_its_own_observation():
+    """Agent 0's actions do not change when the other agents' observations are altered,
+    permuted or left out: the controller is decentralized."""
+    config = TransportConfig(**PAPER)
+    rng = np.random.default_rng(0)
+    mine = [_random_obs(rng) for _ in range(30)]
+    runs = []
+    for variant in range(4):
+        ctrl = AdaptiveController.for_env(_stub_env(config))
+        ctrl.reset()
+        other_rng = np.random.default_rng(100 + variant)
+        out = []
+        for k, o in enumerate(mine):
+            others = {f"robot_{j}": _random_obs(other_rng) for j in range(1, 8)}
+            if variant == 0:
+                batch = {"robot_0": o, **others}
+            elif variant == 1:
+                batch = {**dict(reversed(list(others.items()))), "robot_0": o}
+            elif variant == 2:
+                batch = {"robot_0": o}
+            else:
+                batch = {"robot_0": o, **{a: -v for a, v in others.items()}} if k % 2 else {"robot_0": o}
+            out.append(ctrl.act(batch)["robot_0"])
+        runs.append((np.array(out), ctrl.theta_hat("robot_0")))
+    for actions, theta in runs[1:]:
+        np.testing.assert_array_equal(actions, runs[0][0])
+        np.testing.assert_array_equal(theta, runs[0][1])
+
+
+def test_control_law_matches_eq_27_with_transpose_torque_map():
+    """tau = -K s + Y Theta_hat, tau* = T^T tau, normalised and clipped (no ramp, step 0)."""
+    spec = TransportConfig().robot
+    gains = Gains(K=(3.0, 0.3, 0.02), gamma=0.0, initial_factor=1.3)
+    ctrl = AdaptiveController(spec, 0.01, gains=gains, ramp_s=0.0, friction="measured")
+    theta, yaw_rate, speed, phi, phi_rate, v = 0.4, 0.2, 0.05, -0.3, 0.1, 0.2
+    u = ctrl.act({"a": _obs(theta, yaw_rate, speed, phi, phi_rate, v)})["a"]
+    l = spec.arm_length
+    A = math.cos(theta + phi) / math.cos(phi)
+    B = math.sin(theta) / math.cos(phi)
+    q_dot = np.array([speed, yaw_rate, phi_rate])
+    q_dot_r = np.array([v * A, -v * B / l, 0.0])
+    A_dot = (-math.sin(theta + phi) * (yaw_rate + phi_rate) * math.cos(phi)
+             + math.cos(theta + phi) * math.sin(phi) * phi_rate) / math.cos(phi) ** 2
+    B_dot = (math.cos(theta) * yaw_rate * math.cos(phi)
+             + math.sin(theta) * math.sin(phi) * phi_rate) / math.cos(phi) ** 2
+    q_ddot_r = np.array([v * A_dot, -v * B_dot / l, 0.0])
+    theta_hat = 1.3 * RobotParams.from_spec(spec).theta
+    tau = -np.array(gains.K) * (q_dot - q_dot_r) + regressor(phi, q_dot, q_dot_r, q_ddot_r) @ theta_hat
+    tau_star = motor_torques(tau, spec.wheel_radius, spec.half_track)
+    limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
+    np.testing.assert_allclose(u, np.clip(tau_star / limits, -1, 1), rtol=2e-5, atol=1e-6)
+
+
+def test_adaptation_law_and_switches():
+    spec = TransportConfig().robot
+    rng = np.random.default_rng(1)
+    obs = [_random_obs(rng) for _ in range(20)]
+    common = dict(bounds=None, freeze_margin_deg=None, freeze_on_saturation=False)
+    on = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS, **common)
+    off = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS.replace(gamma=0.0), **common)
+    frozen = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS, adapt=False, **common)
+    theta0 = on.theta0.copy()
+    np.testing.assert_allclose(theta0, DEFAULT_GAINS.initial_factor * RobotParams.from_spec(spec).theta)
+    # One step of eq. (28) by hand.
+    on.act({"a": obs[0]})
+    last = on.last["a"]
+    phi = float(obs[0][OBS_INDEX["arm_angle"]])
+    q_dot = np.array([obs[0][OBS_INDEX[k]] for k in ("forward_speed", "yaw_rate", "arm_rate")], dtype=float)
+    Y = regressor(phi, q_dot, last["q_dot_r"], last["q_ddot_r"])
+    np.testing.assert_allclose(on.theta_hat("a"), theta0 - 0.01 * on.Gamma * (Y.T @ last["s"]), rtol=1e-9)
+    for o in obs[1:]:
+        on.act({"a": o})
+        off.act({"a": o})
+        frozen.act({"a": o})
+    assert not np.allclose(on.theta_hat("a"), theta0)
+    np.testing.assert_array_equal(off.theta_hat("a"), theta0)
+    np.testing.assert_array_equal(frozen.theta_hat("a"), theta0)
+    # Relative gains are scaled by each parameter's nominal magnitude squared.
+    np.testing.assert_allclose(on.Gamma, DEFAULT_GAINS.gamma * RobotParams.from_spec(spec).theta ** 2)
+    on.reset()
+    on.act({"a": obs[0]})
+    assert on.theta_hat("a").shape == theta0.shape  # fresh estimate after reset
+
+
+def test_roles_and_backward_modes():
+    spec = TransportConfig().robot
+    facing_away, facing = _obs(theta=2.6), _obs(theta=-0.4)
+    stabilised = AdaptiveController(spec, 0.01)
+    stabilised.act({"p": facing_away, "q": facing})
+    assert stabilised.role("p") == "puller" and stabilised.role("q") == "pusher"
+    # The role is fixed by the first observation only.
+    stabilised.act({"p": facing, "q": facing_away})
+    assert stabilised.role("p") == "puller" and stabilised.role("q") == "pusher"
+    literal = AdaptiveController(spec, 0.01, backward="literal")
+    literal.act({"p": facing_away})
+    assert literal.role("p") == "pusher"
+    # Puller heading reference stabilises theta = pi; the xi reference is unchanged.
+    th = 2.6
+    stabilised.reset()
+    stabilised.act({"p": _obs(theta=th, phi=0.3)})
+    q_dot_r = stabilised.last["p"]["q_dot_r"]
+    assert q_dot_r[0] == pytest.approx(0.0, abs=1e-12)  # speed ramp: v(0) = 0
+    assert q_dot_r[1] != 0.0  # a puller turns at once
+    no_ramp = {"ramp_s": 0.0}
+    for mode, sign in (("stabilised", -1.0), ("literal", 1.0)):
+        ctrl = AdaptiveController(spec, 0.01, backward=mode, **no_ramp)
+        ctrl.act({"p": _obs(theta=th, phi=0.3, v=0.2)})
+        q_dot_r = ctrl.last["p"]["q_dot_r"]
+        c = 0.2 / (spec.arm_length * math.cos(0.3))
+        assert q_dot_r[0] == pytest.approx(0.2 * math.cos(th + 0.3) / math.cos(0.3), rel=1e-5)
+        assert q_dot_r[1] == pytest.approx(-sign * c * math.sin(th), rel=1e-5)
+
+
+def test_gain_presets():
+    assert PAPER_GAINS.K == (0.002, 0.006, 0.01)
+    assert PAPER_GAINS.Gamma == (0.3, 0.5, 0.2)
+    assert PAPER_GAINS.parameterisation == "paper"
+    ctrl = AdaptiveController(TransportConfig().robot, 0.01, gains=PAPER_GAINS)
+    assert ctrl.parameter_names == ("m_core", "I_core", "m_arm")
+    np.testing.assert_allclose(ctrl.Gamma, [0.3, 0.5, 0.2])
+    with pytest.raises(ValueError):
+        Gains(K=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError):
+        Gains(K=(1.0, -1.0, 1.0), gamma=1.0)
+    with pytest.raises(ValueError):
+        AdaptiveController(TransportConfig().robot, 0.01, backward="sideways")
+    # Preset names (the CLI's ``adaptive:NAME``).
+    env = _stub_env(TransportConfig())
+    assert AdaptiveController.for_env(env, "paper").gains == PAPER_GAINS
+    fixed = AdaptiveController.for_env(env, "fixed")
+    assert np.all(fixed.Gamma == 0)
+    np.testing.assert_allclose(fixed.theta0, fixed.param.nominal())
+    with pytest.raises(ValueError):
+        AdaptiveController.for_env(env, "fast")
+
+
+# ---------------------------------------------------------------------- closed loop
+def run_scenario(ctrl, seed: int, duration: float, window: float = 10.0, **fields) -> dict:
+    """Run ``ctrl`` on the paper scenario and measure it.
+
+    Convergence time: the first time after which the payload speed stays within 2 % of
+    the target and its direction within 1 deg of it. Steady-state figures are over the
+    last ``window`` seconds. Only the controller's actions come from ``ctrl``; the
+    measurements here (``global_state``, joint angles) are the harness's, not its.
+    """
+    env = transport_env.parallel_env(**{**PAPER, **fields}, duration_s=duration)
+    obs, _ = env.reset(seed=seed)
+    ctrl.reset(seed=seed)
+    cfg = env.config
+    v_des, gamma = cfg.target_speed, cfg.target_heading
+    t, vel, yaw_rate, headings, speeds, arms = [], [], [], [], [], []
+    reason = None
+    while env.agents:
+        obs, _, term, _, infos = env.step(ctrl.act(obs))
+        gs = env.global_state()
+        t.append(gs.time_s)
+        vel.append(gs.payload_velocity)
+        yaw_rate.append(gs.payload_yaw_rate)
+        headings.append(gs.robot_headings)
+        speeds.append([o[OBS_INDEX["forward_speed"]] for o in obs.values()])
+        arms.append(env.physics.arm_angles())  # the joint itself: observations are clipped
+        reason = reason or next(iter(infos.values()))["termination_reason"]
+    t, vel, yaw_rate = np.array(t), np.array(vel), np.array(yaw_rate)
+    headings, speeds, arms = np.array(headings), np.array(speeds), np.array(arms)
+    speed = np.linalg.norm(vel, axis=1)
+    speed_err = np.abs(speed - v_des) / v_des
+    dir_err = np.abs(np.degrees(np.angle(np.exp(1j * (np.arctan2(vel[:, 1], vel[:, 0]) - gamma)))))
+    bad = np.flatnonzero((speed_err >= 0.02) | (dir_err >= 1.0))
+    t_conv = 0.0 if bad.size == 0 else (t[bad[-1] + 1] if bad[-1] + 1 < len(t) else math.inf)
+    last = t > t[-1] - window
+    roles = np.array([ctrl.role(a) for a in env.possible_agents])
+    out = dict(reason=reason, t_conv=t_conv, speed_err=float(speed_err[last].max()),
+               mean_speed=float(speed[last].mean()), dir_err=float(dir_err[last].max()),
+               yaw_rate_rms=float(np.sqrt(np.mean(yaw_rate[last] ** 2))),
+               max_arm_deg=float(np.degrees(np.abs(arms).max())),
+               max_arm_deg_steady=float(np.degrees(np.abs(arms[last]).max())),
+               n_pullers=int((roles == "puller").sum()))
+    for role, target in (("pusher", gamma), ("puller", gamma - math.pi)):
+        sel = roles == role
+        if sel.any():
+            dev = np.degrees(np.angle(np.exp(1j * (headings[last][:, sel] - target))))
+            out[f"{role}_heading_deg"] = float(np.degrees(np.angle(np.exp(1j * headings[-1][sel]))).mean())
+            out[f"{role}_heading_dev_deg"] = float(np.abs(dev).max())
+            out[f"{role}_speed"] = float(speeds[last][:, sel].mean())
+            out[f"{role}_speed_dev"] = float(np.abs(speeds[last][:, sel]
+                                                    - (v_des if role == "pusher" else -v_des)).max())
+    return out
+
+
+def _report(name, m):
+    keys = ("t_conv", "speed_err", "dir_err", "yaw_rate_rms", "max_arm_deg", "max_arm_deg_steady",
+            "n_pullers", "pusher_heading_deg", "pusher_heading_dev_deg", "pusher_speed",
+            "puller_heading_deg", "puller_heading_dev_deg", "puller_speed")
+    print(f"\n{name}: " + ", ".join(f"{k}={m[k]:.4g}" if isinstance(m.get(k), float) else f"{k}={m.get(k)}"
+                                  for k in keys))
+
+
+def _assert_converged(m, v_des=0.2):
+    assert m["reason"] is None
+    assert m["t_conv"] < math.inf
+    assert m["speed_err"] < 0.02
+    assert m["dir_err"] < 1.0
+    assert m["max_arm_deg"] <= 81.0 + 1.0  # joint limit (MuJoCo limits are soft: ~0.5 deg)
+    assert m["n_pullers"] >= 1
+    assert m["pusher_heading_dev_deg"] < 2.0
+    assert m["puller_heading_dev_deg"] < 2.0
+    assert m["pusher_speed_dev"] < 0.02 * v_des
+    assert m["puller_speed_dev"] < 0.02 * v_des
+
+
+def test_paper_scenario_converges():
+    config = TransportConfig(**PAPER)
+    m = run_scenario(AdaptiveController.for_env(_stub_env(config)), SEED, duration=30.0)
+    _report("default gains, 30 s", m)
+    _assert_converged(m)
+
+
+def test_adaptation_removes_steady_state_error():
+    """Theta_hat(0) = 1.5 x nominal. Adaptation on vs off (Gamma = 0), and off with the
+    exact nominal parameters."""
+    config = TransportConfig(**PAPER)
+    env = _stub_env(config)
+    adaptive = run_scenario(AdaptiveController.for_env(env), SEED, duration=30.0)
+    fixed_wrong = run_scenario(AdaptiveController.for_env(env, gamma=0.0), SEED, duration=30.0)
+    fixed_exact = run_scenario(AdaptiveController.for_env(env, "fixed"), SEED, duration=30.0)
+    for name, m in (("adaptive (1.5x)", adaptive), ("Gamma=0 (1.5x)", fixed_wrong),
+                    ("Gamma=0 (exact)", fixed_exact)):
+        print(f"\n{name}: steady speed error {m['speed_err']:.4%}, mean speed {m['mean_speed']:.4f}, "
+              f"direction error {m['dir_err']:.3f} deg, t_conv {m['t_conv']}")
+    assert adaptive["speed_err"] < 0.02
+    assert fixed_wrong["speed_err"] > 5 * adaptive["speed_err"]
+    assert fixed_exact["speed_err"] > adaptive["speed_err"]
+
+
+@pytest.mark.slow
+def test_paper_scenario_150_s():
+    config = TransportConfig(**PAPER)
+    m = run_scenario(AdaptiveController.for_env(_stub_env(config)), SEED, duration=150.0, window=50.0)
+    _report("default gains, 150 s", m)
+    _assert_converged(m)
+
+
+@pytest.mark.slow
+def test_paper_gains_preset_on_this_robot():
+    """The paper's K and Gamma (P = 3) on this robot: reported, not required to converge."""
+    config = TransportConfig(**PAPER)
+    m = run_scenario(AdaptiveController.for_env(_stub_env(config), gains=PAPER_GAINS), SEED, duration=30.0)
+    _report("PAPER_GAINS, 30 s", m)
+    assert m["reason"] is None
+
+
+@pytest.mark.slow
+def test_literal_backward_mode_swings_robots_round():
+    """DESIGN trap 4: with the literal footnote every robot ends up facing the target."""
+    config = TransportConfig(**PAPER)
+    m = run_scenario(AdaptiveController.for_env(_stub_env(config), backward="literal"), SEED, duration=30.0)
+    _report("backward='literal', 30 s", m)
+    assert m["n_pullers"] == 0
+    assert m["pusher_heading_dev_deg"] < 2.0
+
+
+@pytest.mark.slow
+def test_seed_suite():
+    """Success rate over 20 random layouts; failures are arms stuck at a joint limit."""
+    config = TransportConfig(**PAPER)
+    ok = []
+    for seed in range(20):
+        m = run_scenario(AdaptiveController.for_env(_stub_env(config)), seed, duration=30.0)
+        good = (m["t_conv"] < 25.0 and max(m.get("pusher_heading_dev_deg", 0.0),
+                                            m.get("puller_heading_dev_deg", 0.0)) < 2.0)
+        ok.append(good)
+        print(f"seed {seed}: {'ok  ' if good else 'FAIL'} t_conv={m['t_conv']:.2f} "
+              f"speed_err={m['speed_err']:.4f} max_arm={m['max_arm_deg']:.1f}")
+    print(f"success {sum(ok)}/{len(ok)}")
+    assert sum(ok) >= 14
