@@ -14,12 +14,14 @@ from baselines.adaptive import AdaptiveController
 from baselines.dynamics import RobotParams, motor_torques, regressor
 from baselines.gains import DEFAULT_GAINS, PAPER_GAINS, Gains
 from transport_env import OBS_FIELDS, OBS_INDEX, Policy, TransportConfig
+from transport_env.evaluation import run_episode
+from transport_env.metrics import direction_error_deg
 
 PAPER = dict(n_robots=8, payload_mass=1.0, payload_inertia=0.33, target_speed=0.2,
              target_heading_deg=30.0, layout="random")
-SEED = 2
-"""A paper-scenario layout on which the default controller converges (3 pullers, 5 pushers).
-Other seeds fail by driving an arm to its joint limit: see ``test_seed_suite``."""
+SEED = 0
+"""The seed ``transport demo`` uses (5 pullers, 3 pushers). Of seeds 0-9, 9 converge; the
+other drives an arm to its joint limit (README, robustness suite)."""
 
 
 def _obs(theta=0.3, yaw_rate=0.1, speed=0.05, phi=0.2, phi_rate=-0.3, v=0.2):
@@ -205,43 +207,37 @@ def test_gain_presets():
 
 
 # ---------------------------------------------------------------------- closed loop
-def run_scenario(ctrl, seed: int, duration: float, window: float = 10.0, **fields) -> dict:
-    """Run ``ctrl`` on the paper scenario and measure it.
+def run_scenario(make_ctrl, seed: int, duration: float, window: float = 10.0, **fields) -> dict:
+    """Run the controller ``make_ctrl(env)`` on the paper scenario through the evaluation
+    harness and measure it more strictly than the harness's own metrics.
 
     Convergence time: the first time after which the payload speed stays within 2 % of
     the target and its direction within 1 deg of it. Steady-state figures are over the
-    last ``window`` seconds. Only the controller's actions come from ``ctrl``; the
-    measurements here (``global_state``, joint angles) are the harness's, not its.
+    last ``window`` seconds. Only the actions come from the controller; every
+    measurement is the harness's record of the simulation.
     """
-    env = transport_env.parallel_env(**{**PAPER, **fields}, duration_s=duration)
-    obs, _ = env.reset(seed=seed)
-    ctrl.reset(seed=seed)
-    cfg = env.config
-    v_des, gamma = cfg.target_speed, cfg.target_heading
-    t, vel, yaw_rate, headings, speeds, arms = [], [], [], [], [], []
-    reason = None
-    while env.agents:
-        obs, _, term, _, infos = env.step(ctrl.act(obs))
-        gs = env.global_state()
-        t.append(gs.time_s)
-        vel.append(gs.payload_velocity)
-        yaw_rate.append(gs.payload_yaw_rate)
-        headings.append(gs.robot_headings)
-        speeds.append([o[OBS_INDEX["forward_speed"]] for o in obs.values()])
-        arms.append(env.physics.arm_angles())  # the joint itself: observations are clipped
-        reason = reason or next(iter(infos.values()))["termination_reason"]
-    t, vel, yaw_rate = np.array(t), np.array(vel), np.array(yaw_rate)
-    headings, speeds, arms = np.array(headings), np.array(speeds), np.array(arms)
+    config = TransportConfig(**{**PAPER, **fields}, duration_s=duration)
+    built = []
+
+    def factory(env):
+        built.append(make_ctrl(env))
+        return built[0]
+
+    traj = run_episode(factory, config, seed).trajectory
+    ctrl = built[0]
+    v_des, gamma = config.target_speed, config.target_heading
+    t, vel = traj.time, traj.payload_velocity
     speed = np.linalg.norm(vel, axis=1)
     speed_err = np.abs(speed - v_des) / v_des
-    dir_err = np.abs(np.degrees(np.angle(np.exp(1j * (np.arctan2(vel[:, 1], vel[:, 0]) - gamma)))))
+    dir_err = np.abs(direction_error_deg(vel, gamma))
     bad = np.flatnonzero((speed_err >= 0.02) | (dir_err >= 1.0))
     t_conv = 0.0 if bad.size == 0 else (t[bad[-1] + 1] if bad[-1] + 1 < len(t) else math.inf)
     last = t > t[-1] - window
-    roles = np.array([ctrl.role(a) for a in env.possible_agents])
-    out = dict(reason=reason, t_conv=t_conv, speed_err=float(speed_err[last].max()),
+    headings, speeds, arms = traj.robot_headings, traj.forward_speeds, traj.arm_angles
+    roles = np.array([ctrl.role(f"robot_{i}") for i in range(config.n_robots)])
+    out = dict(reason=traj.termination_reason, t_conv=t_conv, speed_err=float(speed_err[last].max()),
                mean_speed=float(speed[last].mean()), dir_err=float(dir_err[last].max()),
-               yaw_rate_rms=float(np.sqrt(np.mean(yaw_rate[last] ** 2))),
+               yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[last] ** 2))),
                max_arm_deg=float(np.degrees(np.abs(arms).max())),
                max_arm_deg_steady=float(np.degrees(np.abs(arms[last]).max())),
                n_pullers=int((roles == "puller").sum()))
@@ -279,8 +275,7 @@ def _assert_converged(m, v_des=0.2):
 
 
 def test_paper_scenario_converges():
-    config = TransportConfig(**PAPER)
-    m = run_scenario(AdaptiveController.for_env(_stub_env(config)), SEED, duration=30.0)
+    m = run_scenario(AdaptiveController.for_env, SEED, duration=30.0)
     _report("default gains, 30 s", m)
     _assert_converged(m)
 
@@ -288,11 +283,9 @@ def test_paper_scenario_converges():
 def test_adaptation_removes_steady_state_error():
     """Theta_hat(0) = 1.5 x nominal. Adaptation on vs off (Gamma = 0), and off with the
     exact nominal parameters."""
-    config = TransportConfig(**PAPER)
-    env = _stub_env(config)
-    adaptive = run_scenario(AdaptiveController.for_env(env), SEED, duration=30.0)
-    fixed_wrong = run_scenario(AdaptiveController.for_env(env, gamma=0.0), SEED, duration=30.0)
-    fixed_exact = run_scenario(AdaptiveController.for_env(env, "fixed"), SEED, duration=30.0)
+    adaptive = run_scenario(AdaptiveController.for_env, SEED, duration=30.0)
+    fixed_wrong = run_scenario(lambda env: AdaptiveController.for_env(env, "no-adapt"), SEED, duration=30.0)
+    fixed_exact = run_scenario(lambda env: AdaptiveController.for_env(env, "fixed"), SEED, duration=30.0)
     for name, m in (("adaptive (1.5x)", adaptive), ("Gamma=0 (1.5x)", fixed_wrong),
                     ("Gamma=0 (exact)", fixed_exact)):
         print(f"\n{name}: steady speed error {m['speed_err']:.4%}, mean speed {m['mean_speed']:.4f}, "
@@ -304,8 +297,7 @@ def test_adaptation_removes_steady_state_error():
 
 @pytest.mark.slow
 def test_paper_scenario_150_s():
-    config = TransportConfig(**PAPER)
-    m = run_scenario(AdaptiveController.for_env(_stub_env(config)), SEED, duration=150.0, window=50.0)
+    m = run_scenario(AdaptiveController.for_env, SEED, duration=150.0, window=50.0)
     _report("default gains, 150 s", m)
     _assert_converged(m)
 
@@ -313,8 +305,7 @@ def test_paper_scenario_150_s():
 @pytest.mark.slow
 def test_paper_gains_preset_on_this_robot():
     """The paper's K and Gamma (P = 3) on this robot: reported, not required to converge."""
-    config = TransportConfig(**PAPER)
-    m = run_scenario(AdaptiveController.for_env(_stub_env(config), gains=PAPER_GAINS), SEED, duration=30.0)
+    m = run_scenario(lambda env: AdaptiveController.for_env(env, gains=PAPER_GAINS), SEED, duration=30.0)
     _report("PAPER_GAINS, 30 s", m)
     assert m["reason"] is None
 
@@ -322,8 +313,7 @@ def test_paper_gains_preset_on_this_robot():
 @pytest.mark.slow
 def test_literal_backward_mode_swings_robots_round():
     """DESIGN trap 4: with the literal footnote every robot ends up facing the target."""
-    config = TransportConfig(**PAPER)
-    m = run_scenario(AdaptiveController.for_env(_stub_env(config), backward="literal"), SEED, duration=30.0)
+    m = run_scenario(lambda env: AdaptiveController.for_env(env, backward="literal"), SEED, duration=30.0)
     _report("backward='literal', 30 s", m)
     assert m["n_pullers"] == 0
     assert m["pusher_heading_dev_deg"] < 2.0

@@ -110,11 +110,16 @@ def convergence_time(traj: Trajectory) -> float | None:
     bad = np.abs(speed - v) > SPEED_TOLERANCE * np.maximum(v, 1e-9)
     bad |= np.abs(direction_error_deg(traj.payload_velocity, traj.target_headings)) > DIRECTION_TOLERANCE_DEG
     if not bad.any():
-        return float(traj.time[0])
+        return _clean_time(traj.time[0])
     last_bad = int(np.flatnonzero(bad)[-1])
     if last_bad + 1 >= len(traj.time):
         return None
-    return float(traj.time[last_bad + 1])
+    return _clean_time(traj.time[last_bad + 1])
+
+
+def _clean_time(t: float) -> float:
+    # MuJoCo accumulates time step by step; 2.9299999999999 is 2.93 s.
+    return round(float(t), 9)
 
 
 def settling_time(traj: Trajectory, start_s: float, end_s: float,
@@ -133,7 +138,7 @@ def settling_time(traj: Trajectory, start_s: float, end_s: float,
     last_bad = int(np.flatnonzero(bad)[-1])
     if last_bad + 1 >= len(t):
         return None
-    return float(t[last_bad + 1] - start_s)
+    return _clean_time(t[last_bad + 1] - start_s)
 
 
 def recovery_time(traj: Trajectory) -> float | None:
