@@ -1,0 +1,38 @@
+"""The main job and the single-policy evaluation, end to end through the CLI."""
+
+import json
+
+from transport_env.cli import EVALUATE_FIELDS, main
+
+
+def test_demo_writes_figures_metrics_and_video(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--duration", "4", "--out", str(out), "--video"]) == 0
+    for name in ("trajectories.png", "time_series.png", "metrics.json", "demo.gif"):
+        assert (out / name).stat().st_size > 1000, name
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["policy"] == "adaptive" and report["scenario"] == "paper"
+    assert len(report["robots"]) == 8
+    assert "speed error" in capsys.readouterr().out
+
+
+def test_evaluate_json_schema(tmp_path):
+    scenario = tmp_path / "s.json"
+    scenario.write_text(json.dumps({"n_robots": 4, "payload_mass": 0.8, "duration_s": 3.0}))
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--policy", "adaptive", "--scenario", str(scenario), "--episodes", "2",
+                 "--seed", "5", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["summary"]["episodes"] == 2
+    assert 0.0 <= result["summary"]["success_rate"] <= 1.0
+    assert [e["seed"] for e in result["episodes"]] == [5, 6]
+    for e in result["episodes"]:
+        assert set(EVALUATE_FIELDS) <= set(e)
+        assert e["failure"] is None or isinstance(e["failure"], str)
+
+
+def test_unknown_policy_and_scenario_are_clear_errors(capsys):
+    assert main(["evaluate", "--policy", "nope", "--scenario", "paper"]) == 2
+    assert "unknown policy 'nope'" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "zero", "--scenario", "nope"]) == 2
+    assert "unknown scenario 'nope'" in capsys.readouterr().err
