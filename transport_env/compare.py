@@ -162,6 +162,7 @@ def plot_metrics(rows: list[EpisodeRow], path: Path) -> None:
             vals = [getattr(r.metrics, key) for r in rows if r.policy == p]
             data.append([v for v in vals if v is not None and math.isfinite(v)] or [math.nan])
         ax.boxplot(data, tick_labels=policies, showfliers=True)
+        ax.tick_params(axis="x", labelrotation=20, labelsize=8)
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3, axis="y")
         if key in ("speed_error_rel", "heading_error_deg", "yaw_rate_rms"):
