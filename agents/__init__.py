@@ -1,1 +1,13 @@
-"""Learned agents for transport_v0 (PPO with one shared policy)."""
+"""Learned agents for transport_v0 (PPO with one shared policy).
+
+    env_copies.py   env copies as fixed rows of agent slots; the worker process loop
+                    (no torch, no SB3: what runs in the workers)
+    vec_env.py      TransportVecEnv, the SB3 VecEnv over the copies (padding, seeding,
+                    workers); ScaledReward
+    networks.py     the fixed observation scaling in front of the MLPs
+    callbacks.py    reward-term logging, evaluation against the reference, time accounting
+    train.py        TrainConfig and train(): ``transport train``
+    ppo_policy.py   PPOPolicy: a saved model as a transport_env.Policy (``ppo:PATH``)
+
+Nothing here is imported by ``transport_env``; importing this package imports nothing.
+"""

@@ -178,8 +178,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    # Imported here, not at the top: transport_env never imports agents (or torch) unless
+    # training is asked for.
+    try:
+        from agents.train import run_from_cli
+    except ImportError as exc:
+        print(f"transport train needs the train extra (pip install -e '.[train]'): {exc}", file=sys.stderr)
+        return 2
+    return run_from_cli(args)
+
+
 EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
-                   "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure")
+                   "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure",
+                   "max_abs_arm_deg", "mean_grasp_force_N", "recovery_time_s")
 VIDEO_FPS = 15
 VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""
@@ -229,6 +241,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
+    p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")
+    p.add_argument("--out", help="output folder (default runs/ppo)")
+    p.add_argument("--timesteps", type=int, help="total timesteps from the run's start (slot steps)")
+    p.add_argument("--seed", type=int, help="the run's seed (default 0)")
+    p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
+    p.add_argument("--robots", help="N range, e.g. 2-8")
+    p.add_argument("--envs", type=int, help="env copies")
+    p.add_argument("--workers", type=int, help="worker processes (0 = step the envs in-process)")
+    p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
+    p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part")
+    p.set_defaults(func=cmd_train)
     return parser
 
 

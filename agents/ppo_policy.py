@@ -1,0 +1,63 @@
+"""``PPOPolicy``: a saved SB3 PPO model as a ``transport_env.Policy`` (``ppo:PATH``).
+
+Every robot runs the same network on its own observation; ``act`` stacks all agents'
+observations into one batch and makes one deterministic ``predict`` call. The
+observation is local and fixed-size, so a model trained at one N runs at any other.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3 import PPO
+
+from transport_env.env import TransportEnv
+from transport_env.errors import ConfigError
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str, mtime_ns: int) -> PPO:
+    # Keyed by mtime too: an evaluation calls for_env once per episode, and a checkpoint
+    # overwritten in place must be read again.
+    return PPO.load(path, device="cpu")
+
+
+def load_model(path: str | Path) -> PPO:
+    """The PPO model saved at ``path`` (a .zip from ``transport train``), cached."""
+    p = Path(path)
+    if not p.exists() and p.with_suffix(".zip").exists():
+        p = p.with_suffix(".zip")
+    if not p.is_file():
+        raise ConfigError(f"ppo: no model file at {str(path)!r}")
+    p = p.resolve()
+    return _load(str(p), p.stat().st_mtime_ns)
+
+
+class PPOPolicy:
+    """Deterministic actions of a shared SB3 PPO policy for every agent."""
+
+    def __init__(self, model: PPO):
+        self.model = model
+
+    @classmethod
+    def for_env(cls, env: TransportEnv, path: str) -> PPOPolicy:
+        model = load_model(path)
+        agent = env.possible_agents[0]
+        expected = env.observation_space(agent).shape
+        if model.observation_space.shape != expected:
+            raise ConfigError(f"ppo model {path!r} takes observations of shape "
+                              f"{model.observation_space.shape}, the env gives {expected}")
+        return cls(model)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to reset: the policy is memoryless and deterministic."""
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        agents = list(observations)
+        batch = np.stack([observations[a] for a in agents]).astype(np.float32, copy=False)
+        # predict clips to the action space, as the env would.
+        actions, _ = self.model.predict(batch, deterministic=True)
+        actions = actions.astype(np.float32, copy=False)
+        return {a: actions[i] for i, a in enumerate(agents)}

@@ -1,0 +1,314 @@
+"""``transport train``: PPO with one policy shared by every robot, on ``TransportVecEnv``.
+
+``train(TrainConfig(...))`` seeds everything from ``TrainConfig.seed`` (python, numpy,
+torch, the action space, and every env copy: see ``agents.vec_env``), then runs SB3's
+PPO with a progress bar and writes into ``out_dir``:
+
+    train_config.json             the config of the run (one more file per resume)
+    tb/ppo_1/                     TensorBoard: SB3's rollout/ and train/ scalars, the named
+                                  reward terms (episode_terms/), episode ends (episode/),
+                                  evaluation (eval/, eval_reference/), throughput (time/)
+    checkpoints/ppo_<T>_steps.zip every ``checkpoint_freq`` timesteps
+    evaluations.jsonl             every evaluation, with per-episode metrics
+    model.zip, summary.json       the final model; throughput and the last evaluation
+
+Timesteps are SB3's: one per VecEnv slot per step, padded slots included (see
+``agents.vec_env``); ``summary.json`` also counts real agent steps. ``train(cfg,
+resume=CHECKPOINT)`` continues a run: the PPO hyperparameters and the timestep count
+come from the checkpoint, ``total_timesteps`` counts from the run's start, and the envs
+are re-seeded from (seed, timesteps) so the resumed run does not replay its first
+episodes. ``TrainConfig.smoke()`` is a seconds-long run that exercises all of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
+from agents.env_copies import RANDOM, ConfigSource
+from agents.networks import ScaledObservation
+from agents.vec_env import ScaledReward, TransportVecEnv
+from transport_env.config import TransportConfig
+from transport_env.errors import ConfigError
+from transport_env.scenarios import get_scenario
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run. Validated on construction.
+
+    Attributes (environment):
+        scenario: ``"random"`` (payload, heading and N in ``n_range`` drawn per episode,
+            as the random suites do), or a scenario/suite name or JSON file.
+        n_range: (min N, max N); each copy has ``n_range[1]`` slots.
+        duration_s: training episode length, s (None: the scenario's own). Shorter than
+            evaluation: the task is stationary, time-limit ends are bootstrapped, and
+            shorter episodes mean more layouts, payloads and N per update.
+        reward: ``RewardWeights`` overrides for training episodes (see
+            ``ConfigSource.reward``); evaluation keeps the scenario's reward, and its
+            metrics do not use the reward at all. Default ``speed_scale=1.0`` (kernel
+            width 0.2 m/s instead of 0.05): with the env's default width the speed term
+            is exp(-16) ~ 0 for a payload at rest and has no gradient there, while the
+            direction term pays its full weight for a payload at rest, and a pilot run
+            (1.5M timesteps) converged to holding still.
+        n_envs: env copies (slots = n_envs * n_range[1]).
+        workers: worker processes stepping the copies; 0 steps them in the trainer.
+    Attributes (PPO, passed to SB3 unchanged unless noted):
+        learning_rate, n_steps (per slot per rollout), batch_size, n_epochs, gamma,
+        gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, target_kl.
+        net_arch: hidden sizes of the separate policy and value MLPs (tanh).
+        log_std_init: initial log std of the Gaussian policy; -0.5 (std 0.6) explores
+            without saturating most actions at the +-1 clip from the first step.
+        reward_scale: factor on the rewards PPO learns from; None means 1 - gamma, which
+            makes value targets O(1) (see ``vec_env.ScaledReward``).
+    Attributes (run):
+        total_timesteps: SB3 timesteps (slot steps) from the run's start.
+        seed: the one seed of the run.
+        torch_threads: threads for torch; 1 leaves the other core to the workers.
+        eval_freq: timesteps between evaluations.
+        eval_scenario, eval_episodes, eval_seed: evaluation on seeds eval_seed,
+            eval_seed + 1, ... of that scenario (the same episodes every time).
+        eval_duration_s: evaluation episode length override, s (None: the scenario's).
+        reference_policy: policy spec scored once on the same episodes (None: none).
+        checkpoint_freq: timesteps between checkpoints.
+        out_dir: output folder.
+        progress_bar: SB3's tqdm/rich progress bar.
+    """
+
+    scenario: str = RANDOM
+    n_range: tuple[int, int] = (2, 8)
+    duration_s: float | None = 20.0
+    reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
+    n_envs: int = 16
+    workers: int = 2
+    learning_rate: float = 3e-4
+    n_steps: int = 128
+    batch_size: int = 2048
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_kl: float | None = None
+    net_arch: tuple[int, ...] = (64, 64)
+    log_std_init: float = -0.5
+    reward_scale: float | None = None
+    total_timesteps: int = 50_000_000
+    seed: int = 0
+    torch_threads: int = 1
+    eval_freq: int = 5_000_000
+    eval_scenario: str = "random-medium"
+    eval_episodes: int = 4
+    eval_seed: int = 0
+    eval_duration_s: float | None = None
+    reference_policy: str | None = "adaptive"
+    checkpoint_freq: int = 5_000_000
+    out_dir: str = "runs/ppo"
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "n_range", tuple(int(n) for n in self.n_range))
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        object.__setattr__(self, "reward", self.source().reward)  # validated, as sorted pairs
+        get_scenario(self.eval_scenario)
+        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "total_timesteps", "eval_freq",
+                     "eval_episodes", "checkpoint_freq", "torch_threads"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if not 0 <= self.workers <= self.n_envs:
+            raise ConfigError(f"workers must be in [0, n_envs={self.n_envs}], got {self.workers}")
+        rollout = self.n_steps * self.n_envs * self.n_range[1]
+        if rollout % self.batch_size:
+            raise ConfigError(f"batch_size={self.batch_size} must divide the rollout size n_steps * "
+                              f"n_envs * n_range[1] = {rollout}, or the last minibatch is ragged")
+        if not 0.0 < self.gamma < 1.0 or not 0.0 < self.gae_lambda <= 1.0:
+            raise ConfigError(f"need 0 < gamma < 1 and 0 < gae_lambda <= 1, got {self.gamma}, "
+                              f"{self.gae_lambda}")
+        for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
+            if not getattr(self, name) > 0.0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.reward_scale is not None and not self.reward_scale > 0.0:
+            raise ConfigError(f"reward_scale must be > 0 or null, got {self.reward_scale!r}")
+        if not self.net_arch:
+            raise ConfigError("net_arch needs at least one hidden layer")
+
+    # ------------------------------------------------------------------ derived
+    def source(self) -> ConfigSource:
+        return ConfigSource(self.scenario, self.n_range, self.duration_s, self.reward)
+
+    @property
+    def effective_reward_scale(self) -> float:
+        return 1.0 - self.gamma if self.reward_scale is None else self.reward_scale
+
+    def eval_episode_configs(self) -> list[tuple[int, TransportConfig]]:
+        scenario = get_scenario(self.eval_scenario)
+        episodes = []
+        for seed in range(self.eval_seed, self.eval_seed + self.eval_episodes):
+            config = scenario.config(seed)
+            if self.eval_duration_s is not None:
+                config = config.replace(duration_s=self.eval_duration_s)
+            episodes.append((seed, config))
+        return episodes
+
+    def smoke(self) -> TrainConfig:
+        """A run of a few hundred timesteps through every part (workers, evaluation with
+        the reference, checkpoints, TensorBoard); keeps ``out_dir`` and ``seed``."""
+        return self.replace(
+            scenario=RANDOM, n_range=(2, 3), duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
+            n_steps=32, batch_size=64, n_epochs=2, total_timesteps=384, eval_freq=192,
+            eval_scenario="random-small", eval_episodes=1, eval_duration_s=0.3, checkpoint_freq=192,
+        )
+
+    # ------------------------------------------------------------------ JSON
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "reward": dict(self.reward)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown TrainConfig key(s) {unknown}; allowed keys: {sorted(known)}")
+        return cls(**data)
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> TrainConfig:
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    out_dir: Path
+    model_path: Path
+    num_timesteps: int
+    throughput: dict[str, float]
+    last_eval: dict[str, float] | None
+
+
+def derived_seed(seed: int, timesteps: int) -> int:
+    """The seed a run resumed at ``timesteps`` re-seeds everything with."""
+    return int(np.random.SeedSequence([seed, timesteps]).generate_state(1)[0])
+
+
+def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv:
+    return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers)
+
+
+def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
+    policy_kwargs = {
+        "features_extractor_class": ScaledObservation,
+        "net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
+        "activation_fn": th.nn.Tanh,
+        "log_std_init": cfg.log_std_init,
+    }
+    return PPO(
+        "MlpPolicy", env, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+        batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
+        max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=policy_kwargs,
+        tensorboard_log=str(tb_dir), seed=cfg.seed, device="cpu", verbose=0,
+    )
+
+
+def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
+    """Run (or resume) one training run; see the module docstring for what it writes."""
+    out = Path(cfg.out_dir)
+    ckpt_dir, tb_dir = out / "checkpoints", out / "tb"
+    if resume is None and ckpt_dir.is_dir() and any(ckpt_dir.iterdir()):
+        raise ConfigError(f"{out} already holds a run; pass --resume CHECKPOINT or another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    th.set_num_threads(cfg.torch_threads)
+
+    venv = make_vec_env(cfg, cfg.seed)
+    try:
+        env = ScaledReward(venv, cfg.effective_reward_scale)
+        if resume is None:
+            model = make_model(cfg, env, tb_dir)  # seeds python, numpy, torch and the envs
+            config_name = "train_config.json"
+        else:
+            model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir))
+            # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
+            model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))
+            config_name = f"train_config_resume_{model.num_timesteps}.json"
+        (out / config_name).write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+        remaining = cfg.total_timesteps - model.num_timesteps
+        if remaining <= 0:
+            raise ConfigError(f"the checkpoint is at {model.num_timesteps} timesteps, already past "
+                              f"total_timesteps={cfg.total_timesteps}")
+
+        timers = Timers()
+        throughput = ThroughputCallback(venv, timers)
+        evaluation = EvaluationCallback(cfg.eval_episode_configs(), cfg.eval_freq, cfg.reference_policy,
+                                        out / "evaluations.jsonl", timers)
+        callbacks = CallbackList([
+            throughput,  # first, so its end-of-training accounting precedes the final evaluation
+            EpisodeStatsCallback(),
+            CheckpointCallback(max(cfg.checkpoint_freq // venv.num_envs, 1), str(ckpt_dir),
+                               name_prefix="ppo"),
+            evaluation,
+        ])
+        print(f"transport train: {cfg.n_envs} env copies x {venv.max_robots} slots in "
+              f"{cfg.workers or 'no'} worker process(es), scenario {cfg.scenario!r}, N in "
+              f"{cfg.n_range}, {remaining} timesteps to go, out {out}")
+        model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None,
+                    progress_bar=cfg.progress_bar)
+        model_path = out / "model.zip"
+        model.save(model_path)
+        stats = throughput.summary()
+        summary = {"num_timesteps": int(model.num_timesteps), "throughput": stats,
+                   "last_eval": evaluation.last_summary, "reference_eval": evaluation.reference_summary,
+                   "physics": venv.physics_stats()}
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        _print_throughput(stats)
+        return TrainResult(out, model_path, int(model.num_timesteps), stats, evaluation.last_summary)
+    finally:
+        venv.close()
+
+
+def _print_throughput(s: dict[str, float]) -> None:
+    print(f"throughput: {s['agent_steps_per_s']:.0f} agent-steps/s ({s['slot_steps_per_s']:.0f} "
+          f"slot-steps/s; padding {s['padding_fraction']:.0%} of slots), excluding evaluation")
+    print(f"time: env stepping {s['env_s']:.1f} s (physics inside envs {s['physics_s']:.1f} s summed "
+          f"over workers), policy inference/bookkeeping {s['inference_s']:.1f} s, learning "
+          f"{s['learn_s']:.1f} s, evaluation {s['eval_s']:.1f} s; env/learn = "
+          f"{s['env_over_learn']:.2f}")
+
+
+def _parse_range(text: str) -> tuple[int, int]:
+    lo, _, hi = text.partition("-")
+    try:
+        return int(lo), int(hi or lo)
+    except ValueError:
+        raise ConfigError(f"--robots must look like 2-8 or 4, got {text!r}") from None
+
+
+def run_from_cli(args) -> int:
+    """``transport train``: a TrainConfig from --config (or the defaults), the flags over it."""
+    cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+    overrides = {"out_dir": args.out, "total_timesteps": args.timesteps, "seed": args.seed,
+                 "scenario": args.scenario, "n_envs": args.envs, "workers": args.workers,
+                 "n_range": _parse_range(args.robots) if args.robots else None}
+    cfg = cfg.replace(**{k: v for k, v in overrides.items() if v is not None})
+    if args.smoke:
+        cfg = cfg.smoke()
+    result = train(cfg, resume=args.resume)
+    print(f"wrote {result.model_path} at {result.num_timesteps} timesteps")
+    return 0

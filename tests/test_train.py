@@ -1,0 +1,117 @@
+"""`transport train --smoke`: checkpoints, TensorBoard, resume; PPOPolicy at another N."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+# SB3's progress bar is tqdm.rich, which warns that it is experimental on every use.
+pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
+
+from stable_baselines3 import PPO  # noqa: E402
+
+from agents.ppo_policy import PPOPolicy  # noqa: E402
+from agents.train import TrainConfig, train  # noqa: E402
+from transport_env.cli import main  # noqa: E402
+from transport_env.env import TransportEnv  # noqa: E402
+from transport_env.errors import ConfigError  # noqa: E402
+from transport_env.evaluation import run_episode  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    start = time.perf_counter()
+    code = main(["train", "--smoke", "--out", str(out)])
+    return out, code, time.perf_counter() - start
+
+
+def test_smoke_run_writes_checkpoint_tensorboard_and_evaluations(smoke_run):
+    out, code, wall_s = smoke_run
+    assert code == 0
+    assert wall_s < 60
+    assert (out / "checkpoints" / "ppo_192_steps.zip").is_file()
+    assert (out / "model.zip").is_file()
+    events = list((out / "tb").glob("ppo_1/events.out.tfevents.*"))
+    assert len(events) == 1 and events[0].stat().st_size > 0
+    rows = [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+    assert {r["policy"] for r in rows} >= {"ppo"}
+    assert [r["timesteps"] for r in rows if r["policy"] == "ppo"] == [0, 192, 384]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["num_timesteps"] == 384
+    t = summary["throughput"]
+    assert t["agent_steps_per_s"] > 0 and t["learn_s"] > 0 and t["env_s"] > 0
+    assert 0 < t["agent_steps"] < t["slot_steps"] == 384  # N in 2-3 on 3 slots: some padding
+
+
+def test_tensorboard_has_reward_terms_and_evaluation(smoke_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out, _, _ = smoke_run
+    acc = EventAccumulator(str(next((out / "tb" / "ppo_1").glob("events.out.tfevents.*"))))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"rollout/ep_rew_mean", "episode_terms/speed", "episode_terms/direction", "eval/success_rate",
+            "eval/speed_error_rel", "time/agent_steps_per_s"} <= tags
+
+
+def test_resume_continues_from_the_checkpoint(smoke_run):
+    out, _, _ = smoke_run
+    start = time.perf_counter()
+    code = main(["train", "--smoke", "--out", str(out), "--resume",
+                 str(out / "checkpoints" / "ppo_192_steps.zip")])
+    assert code == 0
+    assert time.perf_counter() - start < 60
+    assert json.loads((out / "summary.json").read_text())["num_timesteps"] == 384
+    assert (out / "train_config_resume_192.json").is_file()
+    # The resumed run writes into the same TensorBoard run, from timestep 192 on.
+    assert len(list((out / "tb").glob("ppo_1/events.out.tfevents.*"))) == 2
+    assert not (out / "tb" / "ppo_2").exists()
+
+
+def test_a_fresh_run_refuses_to_overwrite(smoke_run):
+    out, _, _ = smoke_run
+    with pytest.raises(ConfigError, match="already holds a run"):
+        train(TrainConfig(out_dir=str(out)).smoke())
+
+
+def test_same_seed_trains_the_same_weights(tmp_path):
+    def weights(name: str) -> list[np.ndarray]:
+        cfg = TrainConfig(out_dir=str(tmp_path / name), workers=0, progress_bar=False,
+                          reference_policy=None).smoke()
+        model = PPO.load(train(cfg).model_path, device="cpu")
+        return [p.detach().numpy().copy() for p in model.policy.parameters()]
+
+    a, b = weights("a"), weights("b")
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_ppo_policy_runs_at_another_n(smoke_run, small_disk):
+    out, _, _ = smoke_run
+    env = TransportEnv(**small_disk(6, duration_s=0.2))  # trained at N = 2-3
+    policy = PPOPolicy.for_env(env, str(out / "model.zip"))
+    obs, _ = env.reset(seed=0)
+    policy.reset(0)
+    actions = policy.act(obs)
+    assert list(actions) == env.possible_agents
+    for a in actions.values():
+        assert a.shape == (3,) and a.dtype == np.float32 and np.all(np.abs(a) <= 1.0)
+    again = policy.act(obs)
+    assert all(np.array_equal(actions[k], again[k]) for k in actions)  # deterministic
+    result = run_episode(lambda e: PPOPolicy.for_env(e, str(out / "model.zip")), env.config, seed=0)
+    assert result.metrics.seed == 0
+
+
+def test_train_config_validates_and_round_trips(tmp_path):
+    with pytest.raises(ConfigError, match="batch_size"):
+        TrainConfig(batch_size=1000)
+    with pytest.raises(ConfigError, match="n_range"):
+        TrainConfig(n_range=(1, 4))
+    with pytest.raises(ConfigError, match="unknown TrainConfig key"):
+        TrainConfig.from_dict({"n_step": 64})
+    cfg = TrainConfig(n_range=(3, 6), net_arch=(32, 32), batch_size=1024)
+    path = tmp_path / "train.json"
+    path.write_text(json.dumps(cfg.to_dict()))
+    assert TrainConfig.from_json(path) == cfg
