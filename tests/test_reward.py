@@ -38,6 +38,11 @@ def test_tracking_terms_peak_at_the_target_velocity():
     sideways = reward_terms(PayloadMotion(0.2 * np.array([-u[1], u[0]]), 0.3), 0.2, gamma,
                             np.ones((3, 3)), np.full(3, 1.4), 1.4, w)
     assert sideways["speed"] < 0.01 and sideways["direction"] < 0.01
+    at_rest = reward_terms(PayloadMotion(np.zeros(2), 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3),
+                           1.4, w)
+    assert at_rest["direction"] == 0.0 and at_rest["speed"] < 1e-6  # holding still earns nothing
+    half = reward_terms(PayloadMotion(0.1 * u, 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3), 1.4, w)
+    assert math.isclose(half["direction"], 0.5 * w.direction)
     assert math.isclose(sideways["yaw_rate"], -w.yaw_rate * 0.09)
     assert math.isclose(sideways["effort"], -w.effort)
     assert math.isclose(sideways["arm_limit"], -w.arm_limit)

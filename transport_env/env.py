@@ -117,7 +117,8 @@ class TransportEnv(ParallelEnv):
     returned in ``infos[agent]["reward_terms"]`` and their weights live in
     ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
     speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
-    along-track and cross-track velocity error, each at most its weight), a payload
+    along-track and cross-track velocity error, each at most its weight; the direction
+    term is weighted by progress along the target, so standing still earns nothing), a payload
     yaw-rate penalty, an effort penalty, and a penalty on arms near their limit.
 
     ## Episode end

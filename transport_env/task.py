@@ -54,7 +54,9 @@ def reward_terms(
     With u the target direction, v the payload CoM velocity, sigma =
     speed_scale * max(v_des, 0.05):
         speed     =  w_s * exp(-((v.u - v_des) / sigma)^2)
-        direction =  w_d * exp(-((v x u) / sigma)^2)          (lateral velocity)
+        direction =  w_d * exp(-((v x u) / sigma)^2) * clip(v.u / v_des, 0, 1)
+                     (lateral velocity, weighted by progress along u, so that a payload
+                     at rest earns nothing here; for v_des < 0.05 the weight is 1)
         yaw_rate  = -w_y * omega_z^2
         effort    = -w_e * mean(a^2)                           (a: clipped actions)
         arm_limit = -w_a * mean(clip((|phi|/phi_max - m) / (1 - m), 0, 1)^2)
@@ -64,11 +66,14 @@ def reward_terms(
     along = float(v[0] * u[0] + v[1] * u[1])
     lateral = float(u[0] * v[1] - u[1] * v[0])
     sigma = weights.speed_scale * max(target_speed, MIN_SPEED_SCALE)
+    # Without this weight a payload at rest has zero lateral velocity and collects the
+    # whole direction term: a learner's best first policy would be to hold still.
+    progress = 1.0 if target_speed < MIN_SPEED_SCALE else min(max(along / target_speed, 0.0), 1.0)
     margin = weights.arm_margin
     excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
         "speed": weights.speed * math.exp(-(((along - target_speed) / sigma) ** 2)),
-        "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)),
+        "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)) * progress,
         "yaw_rate": -weights.yaw_rate * motion.yaw_rate**2,
         "effort": -weights.effort * float(np.vdot(actions, actions)) / actions.size,
         "arm_limit": -weights.arm_limit * float(np.vdot(excess, excess)) / excess.size,
