@@ -322,10 +322,9 @@ def test_literal_backward_mode_swings_robots_round():
 @pytest.mark.slow
 def test_seed_suite():
     """Success rate over 20 random layouts; failures are arms stuck at a joint limit."""
-    config = TransportConfig(**PAPER)
     ok = []
     for seed in range(20):
-        m = run_scenario(AdaptiveController.for_env(_stub_env(config)), seed, duration=30.0)
+        m = run_scenario(AdaptiveController.for_env, seed, duration=30.0)
         good = (m["t_conv"] < 25.0 and max(m.get("pusher_heading_dev_deg", 0.0),
                                             m.get("puller_heading_dev_deg", 0.0)) < 2.0)
         ok.append(good)
