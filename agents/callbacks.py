@@ -14,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.ppo_policy import PPOPolicy
 from agents.vec_env import TransportVecEnv
 from transport_env.config import TransportConfig
-from transport_env.evaluation import EpisodeResult, evaluate
+from transport_env.evaluation import EpisodeResult, evaluate, summary
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 
 
@@ -56,22 +56,6 @@ class EpisodeStatsCallback(BaseCallback):
         for reason in (*TERMINATION_REASONS, None):
             share = float(np.mean([r == reason for r in self.reasons]))
             self.logger.record(f"episode/end_{reason or 'truncated'}", share)
-
-
-def summarise(results: list[EpisodeResult]) -> dict[str, float]:
-    """Success rate, mean errors and failure shares of a list of evaluated episodes."""
-    metrics = [r.metrics for r in results]
-    out = {
-        "success_rate": float(np.mean([m.converged for m in metrics])),
-        "speed_error_rel": float(np.mean([m.speed_error_rel for m in metrics])),
-        "heading_error_deg": float(np.mean([m.heading_error_deg for m in metrics])),
-        "yaw_rate_rms": float(np.mean([m.yaw_rate_rms for m in metrics])),
-        "lateral_drift_m": float(np.mean([m.lateral_drift_m for m in metrics])),
-        "effort": float(np.mean([m.effort for m in metrics])),
-    }
-    for failure in sorted({m.failure for m in metrics if m.failure is not None}):
-        out[f"failure_{failure}"] = float(np.mean([m.failure == failure for m in metrics]))
-    return out
 
 
 class EvaluationCallback(BaseCallback):
@@ -123,7 +107,7 @@ class EvaluationCallback(BaseCallback):
             return
         finally:
             self.timers.eval_s += time.perf_counter() - start
-        self.reference_summary = summarise(results)
+        self.reference_summary = summary(results)
         self._append("reference", results, self.reference_summary)
 
     def _evaluate(self) -> None:
@@ -131,7 +115,7 @@ class EvaluationCallback(BaseCallback):
         model = self.model
         results = evaluate(lambda env: PPOPolicy(model), self.episodes)
         self.timers.eval_s += time.perf_counter() - start
-        self.last_summary = summarise(results)
+        self.last_summary = summary(results)
         self._append("ppo", results, self.last_summary)
         for key, value in self.last_summary.items():
             self.logger.record(f"eval/{key}", value)

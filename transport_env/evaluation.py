@@ -113,8 +113,15 @@ def evaluate(
 
 
 def summary(results: list[EpisodeResult]) -> dict:
+    """Success rate and episode count, then mean errors and the share of each failure."""
     n = len(results)
-    return {
-        "success_rate": float(sum(r.metrics.converged for r in results) / n) if n else 0.0,
-        "episodes": n,
-    }
+    out: dict = {"success_rate": 0.0, "episodes": n}
+    if not n:
+        return out
+    metrics = [r.metrics for r in results]
+    out["success_rate"] = float(np.mean([m.converged for m in metrics]))
+    for key in ("speed_error_rel", "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "effort"):
+        out[key] = float(np.mean([getattr(m, key) for m in metrics]))
+    for failure in sorted({m.failure for m in metrics if m.failure is not None}):
+        out[f"failure_{failure}"] = float(np.mean([m.failure == failure for m in metrics]))
+    return out
