@@ -30,6 +30,11 @@ PAYLOAD_COM_DROP = 0.03
 """m. The payload's centre of mass sits this far below the grasp plane, as a load slung
 under a carrying frame. With only two point grasps (N = 2) the payload could otherwise
 roll freely about the line through them; hanging below it, it is a stable pendulum."""
+ARM_STOP_COMPLIANCE = 0.01
+"""rad (0.57 deg). MuJoCo's joint stops are soft: pressed by the arm motor and the
+payload, the arm goes a few tenths of a degree past the modelled range. The range is
+therefore compiled this much inside ``RobotSpec.arm_limit`` so that the arm itself
+stays within +-arm_limit_deg."""
 ARM_LIMIT_SOLREF = "0.004 1"
 """A stiffer joint limit than MuJoCo's default (0.02 s): under full arm torque the
 default let the arm overshoot 81 deg by several degrees, towards the singularity."""
@@ -103,7 +108,7 @@ def _robot_xml(i: int, spec: RobotSpec) -> str:
               mass="0" rgba="{_WHEEL_RGBA}"/>
       </body>""")
     arm_z = spec.grasp_height - r
-    limit = spec.arm_limit
+    limit = spec.arm_limit - ARM_STOP_COMPLIANCE
     return f"""
     <body name="robot_{i}" pos="0 0 {r}">
       <freejoint name="robot_{i}_root"/>
