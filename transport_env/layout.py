@@ -110,21 +110,19 @@ def make_layout(config: TransportConfig, rng: np.random.Generator) -> Layout:
 
     if config.layout == "even":
         s = spacing * np.arange(n)
-        offsets = np.zeros(n)
-        spread_dir = np.zeros(n)
+        arm_offset = np.zeros(n)
         phi = np.zeros(n)
     else:
         s = rng.uniform(0.0, boundary.perimeter) + spacing * np.arange(n)
         s = s + rng.uniform(-RANDOM_JITTER_FRACTION, RANDOM_JITTER_FRACTION, n) * spacing
-        spread_dir = rng.uniform(-RANDOM_ARM_DIRECTION_SPREAD, RANDOM_ARM_DIRECTION_SPREAD, n)
+        arm_offset = rng.uniform(-RANDOM_ARM_DIRECTION_SPREAD, RANDOM_ARM_DIRECTION_SPREAD, n)
         phi = rng.uniform(-RANDOM_ARM_ANGLE_SPREAD, RANDOM_ARM_ANGLE_SPREAD, n)
-        offsets = spread_dir
     grasp = np.zeros((n, 2))
     arm_dir = np.zeros(n)
     for i in range(n):
         point, normal = boundary.point_and_inward_normal(float(s[i]))
         grasp[i] = point
-        arm_dir[i] = math.atan2(normal[1], normal[0]) + offsets[i]
+        arm_dir[i] = math.atan2(normal[1], normal[0]) + arm_offset[i]
     theta = _wrap(arm_dir - phi)
     return _from_grasp(grasp, phi, theta, config.robot.arm_length)
 
