@@ -180,14 +180,16 @@ def plot_trajectories(trajectories: dict[str, Trajectory], seed: int, path: Path
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 6))
-    start = None
     for policy, traj in trajectories.items():
         p = traj.payload_position
         ax.plot(p[:, 0], p[:, 1], lw=1.8, label=policy)
-        start = p[0, :2] if start is None else start
-        gamma = traj.target_heading
-    if start is not None:
-        length = max(float(np.linalg.norm(p[-1, :2] - start)), 0.5)
+    if trajectories:
+        # Same seed, same start and target for every policy: draw the line once, as long
+        # as the longest path.
+        first = next(iter(trajectories.values()))
+        start, gamma = first.payload_position[0, :2], first.target_heading
+        length = max(max(float(np.linalg.norm(t.payload_position[-1, :2] - start))
+                         for t in trajectories.values()), 0.5)
         end = start + length * np.array([math.cos(gamma), math.sin(gamma)])
         ax.plot([start[0], end[0]], [start[1], end[1]], "k--", lw=1, label="desired line")
     ax.set_aspect("equal", adjustable="datalim")

@@ -162,25 +162,9 @@ class TransportPhysics:
         """(N, 3) core origins in the world frame, m."""
         return self.data.xpos[self.core_body].copy()
 
-    def forward_speeds(self) -> np.ndarray:
-        """xi_dot: velocity of each core centre along its own heading, m/s."""
-        r = self._core_xmat()
-        v = self.data.qvel[self._root_lin_idx]
-        return np.einsum("ij,ij->i", v, r[:, [0, 3, 6]])
-
-    def yaw_rates(self) -> np.ndarray:
-        """theta_dot: world-z angular velocity of each core, rad/s."""
-        r = self._core_xmat()
-        w_local = self.data.qvel[self._root_ang_idx]  # free-joint angular velocity is in the body frame
-        return np.einsum("ij,ij->i", w_local, r[:, 6:9])
-
     def arm_angles(self) -> np.ndarray:
         """phi, rad."""
         return self.data.qpos[self.arm_qpos].copy()
-
-    def arm_rates(self) -> np.ndarray:
-        """phi_dot, rad/s."""
-        return self.data.qvel[self.arm_dof].copy()
 
     def wheel_rates(self) -> np.ndarray:
         """(N, 2) wheel angular velocities (right, left), rad/s."""
@@ -200,9 +184,6 @@ class TransportPhysics:
         if not self.grasp_enabled:
             return 0.0
         return self.payload_initial_height - float(self.data.xpos[self.payload_body, 2])
-
-    def payload_uprightness(self) -> float:
-        return float(self.data.xmat[self.payload_body][8])
 
     def payload_angular_velocity(self) -> np.ndarray:
         """World-frame angular velocity of the payload, rad/s."""
