@@ -228,6 +228,18 @@ def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
     )
 
 
+def _same_shape_space(checkpoint: str | Path, space) -> dict[str, Any]:
+    """Let a checkpoint resume on an env whose observation bounds moved but whose fields
+    did not (the arm-angle bound went from 81 to 90 deg after ppo_r1). The networks
+    never read the bounds (``ScaledObservation`` uses fixed scales), so only the shape
+    must agree; SB3 compares whole Boxes and would refuse."""
+    saved = PPO.load(checkpoint, device="cpu").observation_space
+    if saved.shape != space.shape:
+        raise ConfigError(f"checkpoint {checkpoint} takes observations of shape {saved.shape}, "
+                          f"the env gives {space.shape}")
+    return {"observation_space": space}
+
+
 def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
     """Run (or resume) one training run; see the module docstring for what it writes."""
     out = Path(cfg.out_dir)
@@ -244,7 +256,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             model = make_model(cfg, env, tb_dir)  # seeds python, numpy, torch and the envs
             config_name = "train_config.json"
         else:
-            model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir))
+            model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir),
+                             custom_objects=_same_shape_space(resume, env.observation_space))
             # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
             model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))
             config_name = f"train_config_resume_{model.num_timesteps}.json"

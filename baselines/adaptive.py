@@ -76,6 +76,17 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   manifold is unreachable (and eq. 27 is not what the motors apply), and eq. (28) would
   integrate ``s`` without bound. A heuristic anti-windup, outside the Lyapunov argument.
   Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
+* ``replan`` ["restart"] and ``replan_threshold_deg`` [10]: what a robot does when the
+  target changes under it (a new leg of a schedule). It notices the change in its own
+  observation: the target speed moves, or its heading relative to the target jumps by
+  more than the threshold beyond what its own yaw rate explains (10 deg is 10 sigma of
+  the ``noisy`` scenario's heading noise). ``"roles"`` chooses pusher/puller again by
+  the rule above from the new relative heading; ``"restart"`` also restarts its clock,
+  so the speed ramp and the pullers' early turn replay as at the start: the payload
+  slows while the pullers come round, then speeds up along the new leg. ``Theta_hat``
+  is kept: the robot and its share of the load have not changed. ``"off"`` keeps the
+  roles of t = 0 (the paper, which treats one straight segment). On ``waypoints``
+  (60 deg turns) roles fixed at t = 0 left arms on their stops after a turn.
 * ``adapt=False`` or a zero ``gamma``/``Gamma``: fixed parameters (the "fixed-gain"
   baseline).
 """
@@ -94,6 +105,7 @@ from transport_env.robot import RobotSpec
 BACKWARD_MODES = ("stabilised", "literal")
 FRICTION_MODES = ("measured", "reference")
 ROLE_RULES = ("paper", "arm_aware")
+REPLAN_MODES = ("off", "roles", "restart")
 _GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
 
 _I = OBS_INDEX
@@ -124,13 +136,18 @@ class AdaptiveController:
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
                  ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
-                 arm_budget_margin_deg: float = 10.0):
+                 arm_budget_margin_deg: float = 10.0, replan: str = "restart",
+                 replan_threshold_deg: float = 10.0):
         if backward not in BACKWARD_MODES:
             raise ValueError(f"backward must be one of {BACKWARD_MODES}, got {backward!r}")
         if friction not in FRICTION_MODES:
             raise ValueError(f"friction must be one of {FRICTION_MODES}, got {friction!r}")
         if roles not in ROLE_RULES:
             raise ValueError(f"roles must be one of {ROLE_RULES}, got {roles!r}")
+        if replan not in REPLAN_MODES:
+            raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
+        if not (math.isfinite(replan_threshold_deg) and replan_threshold_deg > 0):
+            raise ValueError(f"replan_threshold_deg must be > 0, got {replan_threshold_deg!r}")
         if not (math.isfinite(control_dt) and control_dt > 0):
             raise ValueError(f"control_dt must be positive, got {control_dt!r}")
         if not (math.isfinite(ramp_s) and ramp_s >= 0):
@@ -142,6 +159,8 @@ class AdaptiveController:
         self.friction = friction
         self.roles = roles
         self.ramp_s = float(ramp_s)
+        self.replan = replan
+        self.replan_threshold = math.radians(replan_threshold_deg)
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
@@ -173,6 +192,7 @@ class AdaptiveController:
         self._theta_hat: dict[str, np.ndarray] = {}
         self._sigma: dict[str, float] = {}
         self._steps: dict[str, int] = {}
+        self._previous: dict[str, np.ndarray] = {}
         self.last: dict[str, dict[str, np.ndarray]] = {}
 
     @classmethod
@@ -205,6 +225,7 @@ class AdaptiveController:
         self._theta_hat.clear()
         self._sigma.clear()
         self._steps.clear()
+        self._previous.clear()
         self.last.clear()
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -217,6 +238,11 @@ class AdaptiveController:
                 self._theta_hat[a] = self.theta0.copy()
                 self._sigma[a] = self._role_sign(o)
                 self._steps[a] = 0
+            elif self.replan != "off" and self._target_moved(self._previous[a], o):
+                self._sigma[a] = self._role_sign(o)
+                if self.replan == "restart":
+                    self._steps[a] = 0
+            self._previous[a] = o
         theta_hat = np.stack([self._theta_hat[a] for a in agents])
         sigma = np.array([self._sigma[a] for a in agents])
         elapsed = np.array([self._steps[a] * self.dt for a in agents])
@@ -249,6 +275,16 @@ class AdaptiveController:
         return {"s_xi": s[:, 0], "s_theta": s[:, 1], "s_phi": s[:, 2]}
 
     # ------------------------------------------------------------------ internals
+    def _target_moved(self, before: np.ndarray, now: np.ndarray) -> bool:
+        """Did the target change between two consecutive observations of one robot?"""
+        if abs(now[_I["target_speed"]] - before[_I["target_speed"]]) > 1e-6:
+            return True
+        # theta = heading - target direction; the robot's own turn is yaw_rate * dt.
+        jump = (math.atan2(now[_I["sin_heading"]], now[_I["cos_heading"]])
+                - math.atan2(before[_I["sin_heading"]], before[_I["cos_heading"]]))
+        turned = 0.5 * (now[_I["yaw_rate"]] + before[_I["yaw_rate"]]) * self.dt
+        return abs(math.remainder(jump - turned, math.tau)) > self.replan_threshold
+
     def _role_sign(self, obs: np.ndarray) -> float:
         if self.backward == "literal" or obs[_I["cos_heading"]] >= 0.0:  # |theta| <= pi/2
             return 1.0

@@ -160,9 +160,11 @@ def test_roles_and_backward_modes():
     stabilised = AdaptiveController(spec, 0.01)
     stabilised.act({"p": facing_away, "q": facing})
     assert stabilised.role("p") == "puller" and stabilised.role("q") == "pusher"
-    # The role is fixed by the first observation only.
-    stabilised.act({"p": facing, "q": facing_away})
-    assert stabilised.role("p") == "puller" and stabilised.role("q") == "pusher"
+    # With replanning off the role is fixed by the first observation only.
+    fixed = AdaptiveController(spec, 0.01, replan="off")
+    fixed.act({"p": facing_away, "q": facing})
+    fixed.act({"p": facing, "q": facing_away})
+    assert fixed.role("p") == "puller" and fixed.role("q") == "pusher"
     literal = AdaptiveController(spec, 0.01, backward="literal")
     literal.act({"p": facing_away})
     assert literal.role("p") == "pusher"
@@ -181,6 +183,43 @@ def test_roles_and_backward_modes():
         c = 0.2 / (spec.arm_length * math.cos(0.3))
         assert q_dot_r[0] == pytest.approx(0.2 * math.cos(th + 0.3) / math.cos(0.3), rel=1e-5)
         assert q_dot_r[1] == pytest.approx(-sign * c * math.sin(th), rel=1e-5)
+
+
+def test_replans_roles_when_the_target_moves_and_only_then():
+    spec = TransportConfig().robot
+    dt = 0.01
+    ctrl = AdaptiveController(spec, dt)  # default replan="restart"
+    for _ in range(50):
+        ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-0.4, yaw_rate=0.0)})
+    assert ctrl.role("p") == "puller" and ctrl.role("q") == "pusher"
+    # The robot's own fast turn (what its yaw rate explains) is no target change: at
+    # 5 rad/s theta moves 0.05 rad per step, and q turns until it faces away.
+    for k in range(1, 50):
+        ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-0.4 - 0.05 * k, yaw_rate=-5.0)})
+    assert ctrl.role("q") == "pusher"
+    # Nor is heading noise below the threshold (jumps of 8 deg).
+    for k in range(10):
+        jitter = math.radians(4.0) * (-1) ** k
+        ctrl.act({"p": _obs(theta=2.6 + jitter, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
+    assert ctrl.role("p") == "puller" and ctrl.role("q") == "pusher" and ctrl._steps["p"] > 100
+    # A target turned by 180 deg: both now face it, so both push, and their clocks (the
+    # ramp) restart.
+    ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi, yaw_rate=0.0)})
+    assert ctrl.role("p") == "pusher" and ctrl.role("q") == "pusher"
+    assert ctrl._steps["p"] == ctrl._steps["q"] == 1
+    assert ctrl.last["p"]["q_dot_r"][0] == pytest.approx(0.0, abs=1e-12)
+    # A new target speed is a new leg too; the estimate carries over.
+    theta_hat = ctrl.theta_hat("p")
+    for _ in range(5):
+        ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi)})
+    ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0, v=0.15), "q": _obs(theta=-2.85 + math.pi)})
+    assert ctrl._steps["p"] == 1 and np.allclose(ctrl.theta_hat("p"), theta_hat, rtol=0.05)
+    roles_only = AdaptiveController(spec, dt, replan="roles")
+    roles_only.act({"p": _obs(theta=0.3, yaw_rate=0.0)})
+    roles_only.act({"p": _obs(theta=0.3 - math.pi, yaw_rate=0.0)})
+    assert roles_only.role("p") == "puller" and roles_only._steps["p"] == 2
+    with pytest.raises(ValueError, match="replan"):
+        AdaptiveController(spec, dt, replan="always")
 
 
 def test_gain_presets():

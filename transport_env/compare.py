@@ -184,14 +184,15 @@ def plot_trajectories(trajectories: dict[str, Trajectory], seed: int, path: Path
         p = traj.payload_position
         ax.plot(p[:, 0], p[:, 1], lw=1.8, label=policy)
     if trajectories:
-        # Same seed, same start and target for every policy: draw the line once, as long
-        # as the longest path.
+        # Same seed, same start and targets for every policy: draw once the path of a
+        # payload that moved at the commanded velocity from t = 0. Along a schedule it
+        # turns where the legs change, so a per-leg heading error shows as a kink gap.
         first = next(iter(trajectories.values()))
-        start, gamma = first.payload_position[0, :2], first.target_heading
-        length = max(max(float(np.linalg.norm(t.payload_position[-1, :2] - start))
-                         for t in trajectories.values()), 0.5)
-        end = start + length * np.array([math.cos(gamma), math.sin(gamma)])
-        ax.plot([start[0], end[0]], [start[1], end[1]], "k--", lw=1, label="desired line")
+        dt = np.diff(first.time, prepend=0.0)
+        velocity = first.target_speeds[:, None] * np.stack(
+            [np.cos(first.target_headings), np.sin(first.target_headings)], axis=1)
+        commanded = first.payload_position[0, :2] + np.cumsum(velocity * dt[:, None], axis=0)
+        ax.plot(commanded[:, 0], commanded[:, 1], "k--", lw=1, label="commanded path")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
