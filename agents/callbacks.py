@@ -29,14 +29,17 @@ class Timers:
 
 class EpisodeStatsCallback(BaseCallback):
     """Logs, over the last ``window`` episodes, the mean per-episode sum of each named
-    reward term (``episode_terms/<term>``; they add up to ``rollout/ep_rew_mean``), the mean
-    N, and the fraction of episodes ending by each termination reason or by truncation."""
+    reward term (``episode_terms/<term>``; they add up to ``rollout/ep_rew_mean``), the same
+    per step (``episode_terms_per_step/<term>``: each episode's sum over its length, which
+    the staggered first episodes of a run make differ), the mean N, and the fraction of
+    episodes ending by each termination reason or by truncation."""
 
     def __init__(self, window: int = 100):
         super().__init__()
         self.terms: deque[dict[str, float]] = deque(maxlen=window)
         self.reasons: deque[str | None] = deque(maxlen=window)
         self.n_robots: deque[int] = deque(maxlen=window)
+        self.lengths: deque[int] = deque(maxlen=window)
 
     def _on_step(self) -> bool:
         for info in self.locals["infos"]:
@@ -45,6 +48,7 @@ class EpisodeStatsCallback(BaseCallback):
                 self.terms.append(terms)
                 self.reasons.append(info["termination_reason"])
                 self.n_robots.append(info["n_robots"])
+                self.lengths.append(max(int(info["episode"]["l"]), 1))
         return True
 
     def _on_rollout_end(self) -> None:
@@ -52,6 +56,8 @@ class EpisodeStatsCallback(BaseCallback):
             return
         for name in REWARD_TERMS:
             self.logger.record(f"episode_terms/{name}", float(np.mean([t[name] for t in self.terms])))
+            self.logger.record(f"episode_terms_per_step/{name}", float(np.mean(
+                [t[name] / n for t, n in zip(self.terms, self.lengths, strict=True)])))
         self.logger.record("episode/n_robots_mean", float(np.mean(self.n_robots)))
         for reason in (*TERMINATION_REASONS, None):
             share = float(np.mean([r == reason for r in self.reasons]))
@@ -183,7 +189,8 @@ class ThroughputCallback(BaseCallback):
         s = self._counts()
         busy = self.timers.rollout_s + self.timers.learn_s
         self.logger.record("time/agent_steps_per_s", s["agent_steps"] / max(busy, 1e-9))
-        self.logger.record("time/env_over_learn", s["env_s"] / max(self.timers.learn_s, 1e-9))
+        if self.timers.learn_s > 0:  # no ratio before the first gradient update
+            self.logger.record("time/env_over_learn", s["env_s"] / self.timers.learn_s)
         self.logger.record("time/padding_fraction", 1.0 - s["agent_steps"] / max(s["slot_steps"], 1))
 
     def _on_training_end(self) -> None:

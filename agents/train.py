@@ -14,8 +14,10 @@ PPO with a progress bar and writes into ``out_dir``:
 
 Timesteps are SB3's: one per VecEnv slot per step, padded slots included (see
 ``agents.vec_env``); ``summary.json`` also counts real agent steps. ``train(cfg,
-resume=CHECKPOINT)`` continues a run: the PPO hyperparameters and the timestep count
-come from the checkpoint, ``total_timesteps`` counts from the run's start, and the envs
+resume=CHECKPOINT)`` continues a run: the networks, the optimiser state, the timestep
+count and the rollout shape (n_steps, batch_size, gamma, gae_lambda) come from the
+checkpoint; the step-size knobs in ``RESUME_OVERRIDES`` come from ``cfg``, so a later
+stage can take smaller steps; ``total_timesteps`` counts from the run's start, and the envs
 are re-seeded from (seed, timesteps) so the resumed run does not replay its first
 episodes. ``TrainConfig.smoke()`` is a seconds-long run that exercises all of it.
 """
@@ -228,6 +230,11 @@ def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
     )
 
 
+RESUME_OVERRIDES = ("learning_rate", "clip_range", "n_epochs", "ent_coef", "vf_coef", "max_grad_norm",
+                    "target_kl")
+"""PPO settings a resumed run takes from its ``TrainConfig`` rather than its checkpoint."""
+
+
 def _same_shape_space(checkpoint: str | Path, space) -> dict[str, Any]:
     """Let a checkpoint resume on an env whose observation bounds moved but whose fields
     did not (the arm-angle bound went from 81 to 90 deg after ppo_r1). The networks
@@ -257,7 +264,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             config_name = "train_config.json"
         else:
             model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir),
-                             custom_objects=_same_shape_space(resume, env.observation_space))
+                             custom_objects=_same_shape_space(resume, env.observation_space),
+                             **{name: getattr(cfg, name) for name in RESUME_OVERRIDES})
             # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
             model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))
             config_name = f"train_config_resume_{model.num_timesteps}.json"

@@ -36,3 +36,30 @@ def test_compare_writes_csv_summary_and_plots(tmp_path):
     assert "| zero | 2 |" in summary and "transport compare --policies zero,naive" in summary
     assert (out / "metrics.png").stat().st_size > 10_000
     assert (out / "trajectories.png").stat().st_size > 10_000
+
+
+def test_report_runs_every_suite_and_gathers_the_tables(tmp_path):
+    scenario = _scenario(tmp_path)
+    out = tmp_path / "report"
+    assert main(["report", "--policies", "zero,naive", "--suites", f"random-small:1,{scenario}:2",
+                 "--out", str(out), "--no-progress"]) == 0
+    report = (out / "report.md").read_text()
+    assert "| suite | zero | naive |" in report
+    assert "| random-small | 0/1 | 0/1 |" in report and "| " + scenario + " | 0/2 | 0/2 |" in report
+    assert "| zero | 1 |" in report and "| zero | 2 |" in report  # a summary table per suite
+    assert (out / "success.png").stat().st_size > 10_000
+    assert len(list(csv.DictReader((out / "short" / "results.csv").open()))) == 4
+    assert (out / "random-small" / "summary.md").exists()
+
+
+def test_report_rejects_bad_suites():
+    import pytest
+
+    from transport_env.errors import ConfigError
+    from transport_env.report import parse_suites
+
+    assert [s.episodes for s in parse_suites("paper:3,heavy:1")] == [3, 1]
+    for bad, match in (("paper", "SUITE:EPISODES"), ("paper:0", "episodes"), ("paper:x", "episodes"),
+                       ("nowhere:2", "nowhere")):
+        with pytest.raises(ConfigError, match=match):
+            parse_suites(bad)

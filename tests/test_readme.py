@@ -22,3 +22,23 @@ def test_ci_runs_exactly_the_readme_test_command():
     second = _bash_blocks()[1].strip()
     ci_lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert second in ci_lines
+
+
+def _first_table(markdown: str) -> str:
+    lines = markdown.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+    return "\n".join(lines[start:end])
+
+
+def test_result_tables_in_the_readme_are_the_ones_the_commands_wrote():
+    """Every `transport compare/report ... --out results/X` in the README is followed by the
+    table that command wrote (results/X/summary.md or report.md), verbatim."""
+    readme = (ROOT / "README.md").read_text()
+    outs = re.findall(r"^transport (?:compare|report) .*--out (results/\S+)", readme, flags=re.M)
+    assert len(outs) >= 3
+    for out in outs:
+        folder = ROOT / out
+        written = folder / ("report.md" if (folder / "report.md").exists() else "summary.md")
+        table = _first_table(written.read_text())
+        assert table in readme, f"README's table for {out} differs from {written.relative_to(ROOT)}"

@@ -71,6 +71,28 @@ def test_resume_continues_from_the_checkpoint(smoke_run):
     assert not (out / "tb" / "ppo_2").exists()
 
 
+def test_resume_takes_its_step_sizes_from_the_config(smoke_run):
+    out, _, _ = smoke_run
+    cfg = TrainConfig(out_dir=str(out), progress_bar=False).smoke().replace(
+        learning_rate=1e-5, target_kl=0.05, n_epochs=3)
+    result = train(cfg, resume=out / "checkpoints" / "ppo_192_steps.zip")
+    model = PPO.load(result.model_path, device="cpu")
+    assert (model.learning_rate, model.target_kl, model.n_epochs) == (1e-5, 0.05, 3)
+    assert model.lr_schedule(1.0) == pytest.approx(1e-5)
+    assert model.n_steps == 32 and model.num_timesteps == 384  # from the checkpoint
+
+
+def test_training_curves_png(smoke_run, tmp_path):
+    from agents.curves import main as curves_main
+    from agents.curves import read_evaluations, read_scalars
+
+    out, _, _ = smoke_run
+    assert "rollout/ep_rew_mean" in read_scalars(out)
+    assert [t for t, _ in read_evaluations(out)["ppo"]][:3] == [0, 192, 384]
+    assert curves_main([str(out), str(tmp_path / "curves.png")]) == 0
+    assert (tmp_path / "curves.png").stat().st_size > 20_000
+
+
 def test_a_fresh_run_refuses_to_overwrite(smoke_run):
     out, _, _ = smoke_run
     with pytest.raises(ConfigError, match="already holds a run"):

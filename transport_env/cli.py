@@ -178,6 +178,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from transport_env.report import REPORT_SUITES, parse_suites, run_report, success_table
+
+    policies = [p for p in args.policies.split(",") if p]
+    suites = parse_suites(args.suites) if args.suites else REPORT_SUITES
+    command = f"transport report --policies {args.policies} --seed {args.seed} --out {args.out}"
+    if args.suites:
+        command += f" --suites {args.suites}"
+    results = run_report(policies, suites, Path(args.out), seed=args.seed, workers=args.workers,
+                         progress=not args.no_progress, command=command)
+    print(success_table(results, policies))
+    print(f"wrote {args.out}/report.md, success.png and one folder per suite")
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     # Imported here, not at the top: transport_env never imports agents (or torch) unless
     # training is asked for.
@@ -241,6 +256,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
+    p.add_argument("--policies", required=True, help="comma-separated policy specs")
+    p.add_argument("--suites", help="SUITE:EPISODES,... (default: the report's suites, "
+                   "transport_env.report.REPORT_SUITES)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="report_out", help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")

@@ -1,0 +1,128 @@
+"""``transport report``: every policy on every suite of the comparison report, one command.
+
+The report is a list of (suite, episodes); each suite is a ``transport compare`` run
+(same seeds for every policy, the same files in ``OUT/<suite>/``), and ``OUT/report.md``
+gathers their tables under one heading per suite, after an overview table of success
+rates and ``OUT/success.png``, the same overview as a chart.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from transport_env.compare import EpisodeRow, run_comparison, summary_table, write_report
+from transport_env.errors import ConfigError
+from transport_env.scenarios import get_scenario
+
+
+@dataclass(frozen=True)
+class ReportSuite:
+    suite: str  # a registered name or a scenario JSON file
+    episodes: int
+
+    @property
+    def folder(self) -> str:
+        return Path(self.suite).stem if self.suite.endswith(".json") else self.suite
+
+
+REPORT_SUITES: tuple[ReportSuite, ...] = (
+    ReportSuite("paper", 10),
+    ReportSuite("random-medium", 30),
+    ReportSuite("heavy", 5),
+    ReportSuite("noisy", 5),
+    ReportSuite("robot-failure", 5),
+    ReportSuite("mass-change", 5),
+    ReportSuite("waypoints", 5),
+    ReportSuite("random-n12", 10),
+    ReportSuite("random-n16", 10),
+)
+"""The default report: the paper, the medium random suite, the stress scenarios and two
+team sizes beyond the 2-8 that the shipped PPO model was trained on."""
+
+
+def parse_suites(text: str) -> tuple[ReportSuite, ...]:
+    """``"paper:10,heavy:5"`` -> suites; every name must be a known scenario."""
+    suites = []
+    for item in (part.strip() for part in text.split(",")):
+        name, sep, count = item.rpartition(":")
+        if not sep or not name:
+            raise ConfigError(f"--suites entries are SUITE:EPISODES, got {item!r}")
+        try:
+            episodes = int(count)
+        except ValueError:
+            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1") from None
+        if episodes < 1:
+            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1")
+        get_scenario(name)
+        suites.append(ReportSuite(name, episodes))
+    return tuple(suites)
+
+
+def run_report(policies: list[str], suites: tuple[ReportSuite, ...], out: Path, seed: int = 0,
+               workers: int = 1, progress: bool = True, command: str = "") -> dict[str, list[EpisodeRow]]:
+    results: dict[str, list[EpisodeRow]] = {}
+    for item in suites:
+        seeds = list(range(seed, seed + item.episodes))
+        rows, trajectories = run_comparison(policies, item.suite, seeds, workers=workers,
+                                            progress=progress, trajectory_seed=seed)
+        suite_command = (f"transport compare --policies {','.join(policies)} --suite {item.suite} "
+                         f"--episodes {item.episodes} --seed {seed} --out {out / item.folder}")
+        write_report(rows, trajectories, item.suite, seed, out / item.folder, suite_command)
+        results[item.suite] = rows
+    write_overview(results, policies, out, command)
+    return results
+
+
+def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
+    lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+    for suite, rows in results.items():
+        cells = []
+        for p in policies:
+            ms = [r.metrics for r in rows if r.policy == p]
+            cells.append(f"{sum(m.converged for m in ms)}/{len(ms)}")
+        lines.append(f"| {suite} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], out: Path,
+                   command: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    parts = ["# Comparison report\n"]
+    if command:
+        parts.append(f"Regenerate with:\n\n```\n{command}\n```\n")
+    parts.append("Episodes converged, per suite (same seeds for every policy):\n")
+    parts.append(success_table(results, policies))
+    for suite, rows in results.items():
+        parts.append(f"## {suite}\n\n{get_scenario(suite).description}\n")
+        parts.append(summary_table(rows))
+    (out / "report.md").write_text("\n".join(parts))
+    plot_success(results, policies, out / "success.png")
+
+
+def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    suites = list(results)
+    width = 0.8 / max(len(policies), 1)
+    x = np.arange(len(suites))
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
+    for k, p in enumerate(policies):
+        rates = []
+        for suite in suites:
+            ms = [r.metrics for r in results[suite] if r.policy == p]
+            rates.append(sum(m.converged for m in ms) / len(ms))
+        ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=p)
+    ax.set_xticks(x, suites, rotation=30, ha="right")
+    ax.set_ylabel("episodes converged")
+    ax.set_ylim(0, 1.05)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Success rate by suite (same seeds for every policy)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
