@@ -1,16 +1,16 @@
-"""Training curves of a ``transport train`` run directory, as one PNG.
+"""Training curves of a ``transport train`` run, as one PNG.
 
     python -m agents.curves RUN_DIR [RUN_DIR ...] OUT.png
 
-Several run directories are stages of one run, in order (each resumed from a checkpoint
-of the one before): a later stage's points replace an earlier stage's from the later
-stage's first timestep on, so a stage that went on past the checkpoint the next one
-resumed from is cut there.
-
 Reads the TensorBoard scalars SB3 and ``agents.callbacks`` wrote (``RUN_DIR/tb``) and the
 evaluations (``RUN_DIR/evaluations.jsonl``, with the reference policy's scores on the same
-episodes), and draws: the per-step reward and its named terms, the evaluation's success rate and
-mean speed error beside the reference's, and throughput.
+episodes), and draws: the per-step reward and its named terms, the evaluation's success
+rate and mean speed error beside the reference's, and throughput.
+
+A run is a sequence of launches: the first, then each ``--resume`` (a new events file in
+the same TensorBoard folder, a new block of evaluations), in the same directory or in the
+next one given. A launch resumed from an earlier checkpoint than the last launch reached
+replaces the last launch's points from its own first timestep on.
 """
 
 from __future__ import annotations
@@ -23,82 +23,114 @@ import numpy as np
 
 from transport_env.task import REWARD_TERMS
 
+Series = tuple[np.ndarray, np.ndarray]  # (timesteps, values)
 
-def read_scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """tag -> (steps, values), merged over every TensorBoard run under ``run_dir/tb``
-    (a resumed run writes a new one), sorted by step."""
+
+def read_scalar_launches(run_dir: Path) -> list[dict[str, Series]]:
+    """tag -> (timesteps, values), one dict per launch (events file), oldest first."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    merged: dict[str, dict[int, float]] = {}
+    launches = []
+    # Events files are named events.out.tfevents.<unix time>.<host>...: sorted = started.
     for events in sorted((run_dir / "tb").glob("*/events.out.tfevents.*")):
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            merged.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
-    return {tag: (np.array(sorted(d)), np.array([d[k] for k in sorted(d)])) for tag, d in merged.items()}
+        launches.append({tag: (np.array([e.step for e in acc.Scalars(tag)]),
+                               np.array([e.value for e in acc.Scalars(tag)]))
+                         for tag in acc.Tags()["scalars"]})
+    return launches
 
 
-def read_evaluations(run_dir: Path) -> dict[str, list[tuple[int, dict]]]:
-    """policy ("ppo" or "reference") -> [(timesteps, summary), ...]."""
-    out: dict[str, list[tuple[int, dict]]] = {}
+def read_evaluation_launches(run_dir: Path) -> list[dict[str, list[tuple[int, dict]]]]:
+    """policy ("ppo" or "reference") -> [(timesteps, summary), ...], one dict per launch.
+    A launch starts where the timesteps go back, or where the reference (scored once
+    per launch, first) appears again."""
+    launches: list[dict[str, list[tuple[int, dict]]]] = []
     path = run_dir / "evaluations.jsonl"
-    if path.exists():
-        for line in path.read_text().splitlines():
-            record = json.loads(line)
-            out.setdefault(record["policy"], []).append((record["timesteps"], record["summary"]))
+    last = None
+    for line in path.read_text().splitlines() if path.exists() else []:
+        record = json.loads(line)
+        t, policy = record["timesteps"], record["policy"]
+        if not launches or (last is not None and t < last) or (policy == "reference" and launches[-1]):
+            launches.append({})
+        launches[-1].setdefault(policy, []).append((t, record["summary"]))
+        last = t
+    return launches
+
+
+def reward_per_step(scalars: dict[str, Series]) -> dict[str, Series]:
+    """Each reward term per step: logged as such (``episode_terms_per_step/``), or for runs
+    logged before that, the episode sums over the mean episode length."""
+    out = {}
+    for name in REWARD_TERMS:
+        if f"episode_terms_per_step/{name}" in scalars:
+            out[f"reward/{name}"] = scalars[f"episode_terms_per_step/{name}"]
+        elif f"episode_terms/{name}" in scalars and "rollout/ep_len_mean" in scalars:
+            steps, values = scalars[f"episode_terms/{name}"]
+            length = np.interp(steps, *scalars["rollout/ep_len_mean"])
+            out[f"reward/{name}"] = (steps, values / length)
     return out
 
 
-def _stitch(stages: list[dict], first_step) -> dict:
+def _start(launch: dict) -> int:
+    # value[0][0] is the first timestep of a Series (steps array first) and of a list of
+    # (timesteps, summary) points alike.
+    firsts = [value[0][0] for value in launch.values()
+              if len(value[0] if isinstance(value, tuple) else value)]
+    return int(min(firsts)) if firsts else 2**62
+
+
+def stitch(launches: list[dict]) -> dict:
+    """One series per key: each launch's points before the next launch's first timestep.
+    Evaluations at that timestep are kept: a resumed launch's first record is the
+    reference at its resume step, and the PPO score there is the earlier launch's."""
     merged: dict = {}
-    for k, stage in enumerate(stages):
-        cut = first_step(stages[k + 1]) if k + 1 < len(stages) else None
-        for key, value in stage.items():
-            merged.setdefault(key, []).append(value if cut is None else _before(value, cut))
+    for k, launch in enumerate(launches):
+        cut = _start(launches[k + 1]) if k + 1 < len(launches) else 2**62
+        for key, value in launch.items():
+            if isinstance(value, tuple):
+                keep = value[0] < cut
+                part = (value[0][keep], value[1][keep])
+                old = merged.get(key, (np.array([], dtype=np.int64), np.array([])))
+                merged[key] = (np.concatenate([old[0], part[0]]), np.concatenate([old[1], part[1]]))
+            else:
+                merged.setdefault(key, []).extend(p for p in value if p[0] <= cut)
     return merged
 
 
-def _before(value, cut: int):
-    if isinstance(value, tuple):  # (steps, values) arrays
-        keep = value[0] < cut
-        return value[0][keep], value[1][keep]
-    return [p for p in value if p[0] < cut]
+def _until(series: dict, last: int) -> dict:
+    out = {}
+    for key, value in series.items():
+        if isinstance(value, tuple):
+            keep = value[0] <= last
+            out[key] = (value[0][keep], value[1][keep])
+        else:
+            out[key] = [p for p in value if p[0] <= last]
+    return out
 
 
-def _scalar_start(stage: dict) -> int:
-    return min((int(steps[0]) for steps, _ in stage.values() if len(steps)), default=2**62)
-
-
-def _eval_start(stage: dict) -> int:
-    return min((points[0][0] for points in stage.values() if points), default=2**62)
-
-
-def plot_training(run_dirs, path: str | Path, title: str | None = None) -> None:
+def plot_training(run_dirs, path: str | Path, title: str | None = None, until: int | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]
-    scalars = {tag: (np.concatenate([s for s, _ in parts]), np.concatenate([v for _, v in parts]))
-               for tag, parts in _stitch([read_scalars(d) for d in run_dirs], _scalar_start).items()}
-    evals = {policy: [p for part in parts for p in part]
-             for policy, parts in _stitch([read_evaluations(d) for d in run_dirs], _eval_start).items()}
+    scalars = stitch([{**launch, **reward_per_step(launch)}
+                      for d in run_dirs for launch in read_scalar_launches(d)])
+    evals = stitch([launch for d in run_dirs for launch in read_evaluation_launches(d)])
+    if until is not None:  # e.g. the checkpoint that was kept, when the run went on past it
+        scalars, evals = _until(scalars, until), _until(evals, until)
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
 
     ax = axes[0, 0]
-    if "episode_terms_per_step/speed" in scalars:
-        for name in REWARD_TERMS:
-            s, v = scalars[f"episode_terms_per_step/{name}"]
-            ax.plot(s / 1e6, v, lw=1.0, label=name)
-        total = sum(scalars[f"episode_terms_per_step/{name}"][1] for name in REWARD_TERMS)
-        ax.plot(s / 1e6, total, lw=2.0, label="total")
-    elif "rollout/ep_len_mean" in scalars:  # runs logged before the per-step terms existed
-        steps, length = scalars["rollout/ep_len_mean"]
-        for name in REWARD_TERMS:
-            if f"episode_terms/{name}" in scalars:
-                s, v = scalars[f"episode_terms/{name}"]
-                ax.plot(s / 1e6, v / np.interp(s, steps, length), lw=1.0, label=name)
+    terms = [name for name in REWARD_TERMS if f"reward/{name}" in scalars]
+    for name in terms:
+        steps, values = scalars[f"reward/{name}"]
+        ax.plot(steps / 1e6, values, lw=1.0, label=name)
+    if terms and all(len(scalars[f"reward/{n}"][0]) == len(scalars[f"reward/{terms[0]}"][0]) for n in terms):
+        ax.plot(scalars[f"reward/{terms[0]}"][0] / 1e6, sum(scalars[f"reward/{n}"][1] for n in terms),
+                lw=2.0, label="total")
     ax.set_title("training reward per step (episode means)")
     ax.set_xlabel("timesteps [M]")
     ax.legend(fontsize=8)
@@ -144,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     parser.add_argument("out")
     parser.add_argument("--title")
+    parser.add_argument("--until", type=int, metavar="TIMESTEPS", help="draw nothing after this timestep")
     args = parser.parse_args(argv)
-    plot_training(args.run_dirs, args.out, args.title)
+    plot_training(args.run_dirs, args.out, args.title, args.until)
     print(f"wrote {args.out}")
     return 0
 

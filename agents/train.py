@@ -235,15 +235,24 @@ RESUME_OVERRIDES = ("learning_rate", "clip_range", "n_epochs", "ent_coef", "vf_c
 """PPO settings a resumed run takes from its ``TrainConfig`` rather than its checkpoint."""
 
 
-def _same_shape_space(checkpoint: str | Path, space) -> dict[str, Any]:
+CHECKPOINT_FIELDS = ("n_steps", "batch_size", "gamma", "gae_lambda")
+"""PPO settings a resumed run keeps from its checkpoint (``train_config_resume_*.json``
+records these values, not the config's)."""
+
+
+def _initial(value: Any) -> Any:
+    """A hyperparameter as SB3 stores it (a float, or a schedule) at the run's start."""
+    return value(1.0) if callable(value) else value
+
+
+def _same_shape_space(saved: PPO, checkpoint: str | Path, space) -> dict[str, Any]:
     """Let a checkpoint resume on an env whose observation bounds moved but whose fields
     did not (the arm-angle bound went from 81 to 90 deg after ppo_r1). The networks
     never read the bounds (``ScaledObservation`` uses fixed scales), so only the shape
     must agree; SB3 compares whole Boxes and would refuse."""
-    saved = PPO.load(checkpoint, device="cpu").observation_space
-    if saved.shape != space.shape:
-        raise ConfigError(f"checkpoint {checkpoint} takes observations of shape {saved.shape}, "
-                          f"the env gives {space.shape}")
+    if saved.observation_space.shape != space.shape:
+        raise ConfigError(f"checkpoint {checkpoint} takes observations of shape "
+                          f"{saved.observation_space.shape}, the env gives {space.shape}")
     return {"observation_space": space}
 
 
@@ -259,17 +268,28 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
     venv = make_vec_env(cfg, cfg.seed)
     try:
         env = ScaledReward(venv, cfg.effective_reward_scale)
+        record = cfg.to_dict()
         if resume is None:
             model = make_model(cfg, env, tb_dir)  # seeds python, numpy, torch and the envs
             config_name = "train_config.json"
         else:
+            saved = PPO.load(resume, device="cpu")
+            for name in RESUME_OVERRIDES:
+                before = saved.target_kl if name == "target_kl" else _initial(getattr(saved, name))
+                if before != getattr(cfg, name):
+                    print(f"resume: {name} {before} (checkpoint) -> {getattr(cfg, name)} (config)")
+            for name in CHECKPOINT_FIELDS:  # the rollout shape stays the checkpoint's
+                if getattr(saved, name) != getattr(cfg, name):
+                    print(f"resume: {name}={getattr(cfg, name)} in the config is ignored; the "
+                          f"checkpoint's {getattr(saved, name)} is used")
+                record[name] = getattr(saved, name)
             model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir),
-                             custom_objects=_same_shape_space(resume, env.observation_space),
+                             custom_objects=_same_shape_space(saved, resume, env.observation_space),
                              **{name: getattr(cfg, name) for name in RESUME_OVERRIDES})
             # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
             model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))
             config_name = f"train_config_resume_{model.num_timesteps}.json"
-        (out / config_name).write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+        (out / config_name).write_text(json.dumps(record, indent=2) + "\n")
         remaining = cfg.total_timesteps - model.num_timesteps
         if remaining <= 0:
             raise ConfigError(f"the checkpoint is at {model.num_timesteps} timesteps, already past "

@@ -6,7 +6,8 @@ speed, read by name through ``OBS_INDEX``. It knows its own geometry (wheel radi
 track, arm length), its motor limits and a nominal guess of its own masses (``RobotSpec``),
 used only for ``Theta_hat(0)``, the adaptation-gain scaling and the parameter bounds. It
 never sees the payload, N, the other robots or ``env.state()``; it keeps its own
-``Theta_hat_i``, its role and its own clock (steps since its first ``act``). ``act``
+``Theta_hat_i``, its role and its own clock (steps since its first ``act``, or since it
+last saw the target change: ``replan`` below). ``act``
 evaluates all robots in one batch, row-wise: robot i's action depends only on robot i's
 observation and state (``tests/test_adaptive.py`` checks this).
 
@@ -24,8 +25,8 @@ target direction, ``l`` the arm length, ``v`` the target speed:
    ``Gamma`` scaled per parameter (``baselines.gains``).
 
 Backward manoeuvre (footnote 1; DESIGN.md trap 4). A robot whose first observed
-``|theta| > pi/2`` is a *puller*, the others *pushers*; fixed at the first ``act`` after
-``reset``.
+``|theta| > pi/2`` is a *puller*, the others *pushers*; chosen at the first ``act`` after
+``reset`` and again whenever the robot sees its target change (``replan``).
 
 * ``backward="stabilised"`` (default). A puller drives backward: desired speed ``-v``,
   desired heading ``theta - pi``. Its speed reference ``(-v) cos(theta - pi + phi) /
@@ -78,9 +79,11 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
 * ``replan`` ["restart"] and ``replan_threshold_deg`` [10]: what a robot does when the
   target changes under it (a new leg of a schedule). It notices the change in its own
-  observation: the target speed moves, or its heading relative to the target jumps by
-  more than the threshold beyond what its own yaw rate explains (10 deg is 10 sigma of
-  the ``noisy`` scenario's heading noise). ``"roles"`` chooses pusher/puller again by
+  observation: the target speed moves, or its heading relative to the target departs by
+  more than the threshold, for 3 steps running, from a filtered estimate that its own
+  yaw rate carries along. At the ``noisy`` scenario's 1 deg heading noise 10 deg is 10
+  sigma; the detector stays quiet up to several times that noise (``tests``), and a
+  sensor noisier than about 3 deg would need a higher threshold. ``"roles"`` chooses pusher/puller again by
   the rule above from the new relative heading; ``"restart"`` also restarts its clock,
   so the speed ramp and the pullers' early turn replay as at the start: the payload
   slows while the pullers come round, then speeds up along the new leg. ``Theta_hat``
@@ -111,6 +114,16 @@ _GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
 _I = OBS_INDEX
 
 
+REPLAN_PERSIST_STEPS = 3
+"""Steps a heading disagreement must last to count as a new leg (30 ms at 100 Hz)."""
+REPLAN_FILTER_GAIN = 0.2
+"""Weight of each new heading sample in the filtered estimate the detector compares with."""
+
+
+def _relative_heading(obs: np.ndarray) -> float:
+    return math.atan2(obs[_I["sin_heading"]], obs[_I["cos_heading"]])
+
+
 class AdaptiveController:
     """Decentralized adaptive controller; implements ``transport_env.Policy``.
 
@@ -124,7 +137,8 @@ class AdaptiveController:
         nominal: the nominal ``RobotParams`` (default: from ``spec``).
         adapt: False freezes ``Theta_hat`` (same as zero adaptation gains).
         friction, bounds, freeze_margin_deg, freeze_on_saturation, ramp_s, roles,
-        arm_budget_ratio, arm_budget_margin_deg: see the module docstring.
+        arm_budget_ratio, arm_budget_margin_deg, replan, replan_threshold_deg: see the
+        module docstring.
 
     Attributes:
         last: per agent, the last step's ``s``, ``tau`` (q coordinates), ``q_dot_r`` and
@@ -193,6 +207,8 @@ class AdaptiveController:
         self._sigma: dict[str, float] = {}
         self._steps: dict[str, int] = {}
         self._previous: dict[str, np.ndarray] = {}
+        self._heading_est: dict[str, float] = {}  # filtered heading relative to the target
+        self._jump_steps: dict[str, int] = {}  # consecutive steps the heading disagreed
         self.last: dict[str, dict[str, np.ndarray]] = {}
 
     @classmethod
@@ -226,6 +242,8 @@ class AdaptiveController:
         self._sigma.clear()
         self._steps.clear()
         self._previous.clear()
+        self._heading_est.clear()
+        self._jump_steps.clear()
         self.last.clear()
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -238,7 +256,9 @@ class AdaptiveController:
                 self._theta_hat[a] = self.theta0.copy()
                 self._sigma[a] = self._role_sign(o)
                 self._steps[a] = 0
-            elif self.replan != "off" and self._target_moved(self._previous[a], o):
+                self._heading_est[a] = _relative_heading(o)
+                self._jump_steps[a] = 0
+            elif self.replan != "off" and self._target_moved(a, o):
                 self._sigma[a] = self._role_sign(o)
                 if self.replan == "restart":
                     self._steps[a] = 0
@@ -261,7 +281,8 @@ class AdaptiveController:
         return self._theta_hat[agent].copy()
 
     def role(self, agent: str) -> str:
-        """``"pusher"`` or ``"puller"`` (decided at the first ``act`` after ``reset``)."""
+        """``"pusher"`` or ``"puller"`` (chosen at the first ``act`` after ``reset``, and again
+        at each target change the robot detects when ``replan`` is not ``"off"``)."""
         return "puller" if self._sigma[agent] < 0 else "pusher"
 
     @property
@@ -275,15 +296,32 @@ class AdaptiveController:
         return {"s_xi": s[:, 0], "s_theta": s[:, 1], "s_phi": s[:, 2]}
 
     # ------------------------------------------------------------------ internals
-    def _target_moved(self, before: np.ndarray, now: np.ndarray) -> bool:
-        """Did the target change between two consecutive observations of one robot?"""
+    def _target_moved(self, agent: str, now: np.ndarray) -> bool:
+        """Has the target changed under ``agent``? Tracks a filtered estimate of its
+        heading relative to the target, propagated by its own yaw rate; a new leg is a
+        target speed that moved, or a disagreement beyond the threshold that persists
+        for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample)."""
+        before = self._previous[agent]
         if abs(now[_I["target_speed"]] - before[_I["target_speed"]]) > 1e-6:
+            self._restart_heading(agent, now)
             return True
-        # theta = heading - target direction; the robot's own turn is yaw_rate * dt.
-        jump = (math.atan2(now[_I["sin_heading"]], now[_I["cos_heading"]])
-                - math.atan2(before[_I["sin_heading"]], before[_I["cos_heading"]]))
         turned = 0.5 * (now[_I["yaw_rate"]] + before[_I["yaw_rate"]]) * self.dt
-        return abs(math.remainder(jump - turned, math.tau)) > self.replan_threshold
+        predicted = self._heading_est[agent] + turned
+        innovation = math.remainder(_relative_heading(now) - predicted, math.tau)
+        if abs(innovation) <= self.replan_threshold:
+            self._jump_steps[agent] = 0
+            self._heading_est[agent] = predicted + REPLAN_FILTER_GAIN * innovation
+            return False
+        self._jump_steps[agent] += 1
+        self._heading_est[agent] = predicted  # an outlier does not move the estimate
+        if self._jump_steps[agent] < REPLAN_PERSIST_STEPS:
+            return False
+        self._restart_heading(agent, now)
+        return True
+
+    def _restart_heading(self, agent: str, obs: np.ndarray) -> None:
+        self._heading_est[agent] = _relative_heading(obs)
+        self._jump_steps[agent] = 0
 
     def _role_sign(self, obs: np.ndarray) -> float:
         if self.backward == "literal" or obs[_I["cos_heading"]] >= 0.0:  # |theta| <= pi/2

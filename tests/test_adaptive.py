@@ -197,29 +197,52 @@ def test_replans_roles_when_the_target_moves_and_only_then():
     for k in range(1, 50):
         ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-0.4 - 0.05 * k, yaw_rate=-5.0)})
     assert ctrl.role("q") == "pusher"
-    # Nor is heading noise below the threshold (jumps of 8 deg).
-    for k in range(10):
-        jitter = math.radians(4.0) * (-1) ** k
-        ctrl.act({"p": _obs(theta=2.6 + jitter, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
-    assert ctrl.role("p") == "puller" and ctrl.role("q") == "pusher" and ctrl._steps["p"] > 100
-    # A target turned by 180 deg: both now face it, so both push, and their clocks (the
-    # ramp) restart.
-    ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi, yaw_rate=0.0)})
+    # Nor is a single-sample spike far beyond the threshold.
+    ctrl.act({"p": _obs(theta=2.6 - 1.0, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
+    ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
+    assert ctrl.role("p") == "puller" and ctrl._steps["p"] > 100
+    # Give p an estimate far from theta0, to see that a replan keeps it.
+    ctrl._theta_hat["p"] = 3.0 * ctrl.theta0
+    # A target turned by 180 deg, seen for 3 steps: both now face it, so both push, and
+    # their clocks (the ramp) restart.
+    turned = {"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi, yaw_rate=0.0)}
+    for _ in range(3):
+        ctrl.act(turned)
     assert ctrl.role("p") == "pusher" and ctrl.role("q") == "pusher"
     assert ctrl._steps["p"] == ctrl._steps["q"] == 1
     assert ctrl.last["p"]["q_dot_r"][0] == pytest.approx(0.0, abs=1e-12)
-    # A new target speed is a new leg too; the estimate carries over.
-    theta_hat = ctrl.theta_hat("p")
+    assert np.allclose(ctrl.theta_hat("p"), 3.0 * ctrl.theta0, rtol=0.02)
+    # A new target speed is a new leg at once.
     for _ in range(5):
         ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi)})
     ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0, v=0.15), "q": _obs(theta=-2.85 + math.pi)})
-    assert ctrl._steps["p"] == 1 and np.allclose(ctrl.theta_hat("p"), theta_hat, rtol=0.05)
+    assert ctrl._steps["p"] == 1 and ctrl._steps["q"] == 7
     roles_only = AdaptiveController(spec, dt, replan="roles")
     roles_only.act({"p": _obs(theta=0.3, yaw_rate=0.0)})
-    roles_only.act({"p": _obs(theta=0.3 - math.pi, yaw_rate=0.0)})
-    assert roles_only.role("p") == "puller" and roles_only._steps["p"] == 2
+    for _ in range(3):
+        roles_only.act({"p": _obs(theta=0.3 - math.pi, yaw_rate=0.0)})
+    assert roles_only.role("p") == "puller" and roles_only._steps["p"] == 4  # the clock runs on
     with pytest.raises(ValueError, match="replan"):
         AdaptiveController(spec, dt, replan="always")
+
+
+@pytest.mark.parametrize("noise_scale", [1.0, 3.0])
+def test_replanning_ignores_heading_noise(noise_scale):
+    """A minute of the env's own sensor noise (``observation.OBS_NOISE_STD``, here at up
+    to 3x the ``noisy`` scenario's) on a robot that turns and moves, with a constant
+    target: the detector never fires."""
+    from transport_env.observation import OBS_NOISE_STD
+
+    rng = np.random.default_rng(0)
+    ctrl = AdaptiveController(TransportConfig().robot, 0.01)
+    theta = 2.6
+    for k in range(6000):
+        yaw_rate = 0.8 * math.sin(0.01 * k)
+        theta += yaw_rate * 0.01
+        noisy = theta + noise_scale * OBS_NOISE_STD["heading"] * rng.standard_normal()
+        ctrl.act({"p": _obs(theta=noisy, yaw_rate=yaw_rate + noise_scale * OBS_NOISE_STD["yaw_rate"]
+                            * rng.standard_normal())})
+    assert ctrl._steps["p"] == 6000 and ctrl.role("p") == "puller"
 
 
 def test_gain_presets():

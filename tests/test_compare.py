@@ -60,6 +60,7 @@ def test_report_rejects_bad_suites():
 
     assert [s.episodes for s in parse_suites("paper:3,heavy:1")] == [3, 1]
     for bad, match in (("paper", "SUITE:EPISODES"), ("paper:0", "episodes"), ("paper:x", "episodes"),
-                       ("nowhere:2", "nowhere")):
+                       ("nowhere:2", "nowhere"), ("paper:2,heavy:1,paper:3", "second time"),
+                       ("missing.json:1", "does not exist")):
         with pytest.raises(ConfigError, match=match):
             parse_suites(bad)

@@ -32,13 +32,18 @@ def _first_table(markdown: str) -> str:
 
 
 def test_result_tables_in_the_readme_are_the_ones_the_commands_wrote():
-    """Every `transport compare/report ... --out results/X` in the README is followed by the
-    table that command wrote (results/X/summary.md or report.md), verbatim."""
+    """Every `transport compare/report ... --out results/X` line in the README is the
+    command that wrote results/X (its "Regenerate with" line), and the table that file
+    opens with (summary.md's per-policy table, report.md's overview) is in the README
+    verbatim, as the first table after the command."""
     readme = (ROOT / "README.md").read_text()
-    outs = re.findall(r"^transport (?:compare|report) .*--out (results/\S+)", readme, flags=re.M)
-    assert len(outs) >= 3
-    for out in outs:
+    commands = re.findall(r"^(transport (?:compare|report) .*--out (results/\S+))$", readme, flags=re.M)
+    assert len(commands) >= 3
+    for command, out in commands:
         folder = ROOT / out
         written = folder / ("report.md" if (folder / "report.md").exists() else "summary.md")
-        table = _first_table(written.read_text())
-        assert table in readme, f"README's table for {out} differs from {written.relative_to(ROOT)}"
+        text = written.read_text()
+        assert f"```\n{command}\n```" in text, f"{written.relative_to(ROOT)} was written by another command"
+        after_command = readme[readme.index(command):]
+        assert _first_table(after_command) == _first_table(text), (
+            f"README's table after the command for {out} differs from {written.relative_to(ROOT)}")

@@ -71,24 +71,36 @@ def test_resume_continues_from_the_checkpoint(smoke_run):
     assert not (out / "tb" / "ppo_2").exists()
 
 
-def test_resume_takes_its_step_sizes_from_the_config(smoke_run):
+def test_resume_takes_its_step_sizes_from_the_config(smoke_run, capsys):
     out, _, _ = smoke_run
+    # n_steps differs from the checkpoint's 32 too: the rollout shape is the checkpoint's.
     cfg = TrainConfig(out_dir=str(out), progress_bar=False).smoke().replace(
-        learning_rate=1e-5, target_kl=0.05, n_epochs=3)
+        learning_rate=1e-5, target_kl=0.05, n_epochs=3, clip_range=0.1, n_steps=64)
     result = train(cfg, resume=out / "checkpoints" / "ppo_192_steps.zip")
+    printed = capsys.readouterr().out
+    assert "learning_rate 0.0003 (checkpoint) -> 1e-05 (config)" in printed
+    assert "n_steps=64 in the config is ignored" in printed
     model = PPO.load(result.model_path, device="cpu")
     assert (model.learning_rate, model.target_kl, model.n_epochs) == (1e-5, 0.05, 3)
-    assert model.lr_schedule(1.0) == pytest.approx(1e-5)
-    assert model.n_steps == 32 and model.num_timesteps == 384  # from the checkpoint
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5)  # what Adam used
+    assert model.clip_range(1.0) == pytest.approx(0.1)
+    assert model.n_steps == 32 and model.num_timesteps == 384
+    recorded = json.loads((out / "train_config_resume_192.json").read_text())
+    assert recorded["n_steps"] == 32 and recorded["learning_rate"] == 1e-5
 
 
 def test_training_curves_png(smoke_run, tmp_path):
     from agents.curves import main as curves_main
-    from agents.curves import read_evaluations, read_scalars
+    from agents.curves import read_evaluation_launches, read_scalar_launches, stitch
 
     out, _, _ = smoke_run
-    assert "rollout/ep_rew_mean" in read_scalars(out)
-    assert [t for t, _ in read_evaluations(out)["ppo"]][:3] == [0, 192, 384]
+    # The resume tests above relaunched this run from its 192-step checkpoint.
+    launches = read_evaluation_launches(out)
+    assert len(launches) >= 2 and [t for t, _ in launches[0]["ppo"]] == [0, 192, 384]
+    steps = [t for t, _ in stitch(launches)["ppo"]]
+    assert steps[:2] == [0, 192] and steps == sorted(steps)  # the first launch is cut at 192
+    scalar_steps = stitch(read_scalar_launches(out))["rollout/ep_rew_mean"][0]
+    assert np.all(np.diff(scalar_steps) > 0)
     assert curves_main([str(out), str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 20_000
 

@@ -55,7 +55,11 @@ def parse_suites(text: str) -> tuple[ReportSuite, ...]:
         if episodes < 1:
             raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1")
         get_scenario(name)
-        suites.append(ReportSuite(name, episodes))
+        suite = ReportSuite(name, episodes)
+        if any(other.folder == suite.folder for other in suites):
+            raise ConfigError(f"--suites: {name!r} would write the folder {suite.folder!r} a second "
+                              "time; give each suite once")
+        suites.append(suite)
     return tuple(suites)
 
 

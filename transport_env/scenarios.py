@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -174,6 +175,8 @@ def get_scenario(name_or_path: str) -> Scenario:
     if name_or_path in SCENARIOS:
         return SCENARIOS[name_or_path]
     if name_or_path.endswith(".json"):
+        if not Path(name_or_path).is_file():
+            raise ConfigError(f"scenario file {name_or_path!r} does not exist")
         config = TransportConfig.from_json(name_or_path)
         return Scenario(name_or_path, f"scenario file {name_or_path}", lambda seed: config)
     raise ConfigError(
