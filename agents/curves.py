@@ -118,7 +118,10 @@ def plot_training(run_dirs, path: str | Path, title: str | None = None, until: i
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]
     scalars = stitch([{**launch, **reward_per_step(launch)}
                       for d in run_dirs for launch in read_scalar_launches(d)])
-    evals = stitch([launch for d in run_dirs for launch in read_evaluation_launches(d)])
+    eval_launches = [launch for d in run_dirs for launch in read_evaluation_launches(d)]
+    evals = stitch(eval_launches)
+    # Where a launch resumed: a reward kernel or the evaluation episodes may change there.
+    resumed = [_start(launch) for launch in eval_launches[1:]]
     if until is not None:  # e.g. the checkpoint that was kept, when the run went on past it
         scalars, evals = _until(scalars, until), _until(evals, until)
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
@@ -165,6 +168,10 @@ def plot_training(run_dirs, path: str | Path, title: str | None = None, until: i
         s, v = s[keep], v[keep]
         twin.plot(s / 1e6, v, color="tab:red", lw=1, label="env time / learning time")
         twin.set_ylabel("env time / learning time", color="tab:red")
+    for ax in axes.ravel():
+        for t in resumed:
+            if until is None or t <= until:
+                ax.axvline(t / 1e6, color="0.5", ls=":", lw=1)
     fig.suptitle(title or "transport train: " + ", ".join(str(d) for d in run_dirs))
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -49,6 +49,21 @@ def test_convergence_time_is_when_the_payload_enters_the_band_for_good():
     assert m.max_grasp_force_N == pytest.approx(math.sqrt(3))
 
 
+def test_in_band_fraction_separates_settled_from_hovering():
+    settled = episode_metrics(_traj(np.full(1000, 0.2), np.full(1000, 30.0)), seed=0)
+    assert settled.in_band_fraction == 1.0
+    # Hovering at the tolerance: the direction swings 30 +- 3 deg, inside 2 deg 47% of
+    # the time, and the last excursion ends 0.5 s before the end, so it still "converges".
+    t = np.arange(1000)
+    heading = 30.0 + 3.0 * np.sin(2 * np.pi * t / 100.0)
+    heading[-50:] = 30.0
+    hovering = episode_metrics(_traj(np.full(1000, 0.2), heading), seed=0)
+    assert hovering.converged and hovering.convergence_time_s > 9.0
+    window = heading[750:]
+    assert hovering.in_band_fraction == pytest.approx(np.mean(np.abs(window - 30.0) <= 2.0), abs=1e-9)
+    assert 0.4 < hovering.in_band_fraction < 0.6
+
+
 def test_direction_error_and_lateral_drift():
     traj = _traj(np.full(1000, 0.2), np.full(1000, 33.0))  # 3 deg off, for 10 s at 0.2 m/s
     m = episode_metrics(traj, seed=0)

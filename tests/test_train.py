@@ -94,7 +94,9 @@ def test_training_curves_png(smoke_run, tmp_path):
     from agents.curves import read_evaluation_launches, read_scalar_launches, stitch
 
     out, _, _ = smoke_run
-    # The resume tests above relaunched this run from its 192-step checkpoint.
+    # A second launch from the 192-step checkpoint (the resume tests may have added more).
+    assert main(["train", "--smoke", "--out", str(out), "--resume",
+                 str(out / "checkpoints" / "ppo_192_steps.zip")]) == 0
     launches = read_evaluation_launches(out)
     assert len(launches) >= 2 and [t for t, _ in launches[0]["ppo"]] == [0, 192, 384]
     steps = [t for t, _ in stitch(launches)["ppo"]]

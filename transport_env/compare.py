@@ -23,7 +23,7 @@ from transport_env.scenarios import get_scenario
 CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "speed_error_rel",
               "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
               "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
-              "wall_time_s")
+              "in_band_fraction", "wall_time_s")
 PLOTTED_METRICS = (
     ("convergence_time_s", "convergence time [s]"),
     ("speed_error_rel", "speed error (rel.)"),
@@ -113,10 +113,10 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     policies = list(dict.fromkeys(r.policy for r in rows))
     events = any(r.metrics.recovery_time_s is not None for r in rows)
     lines = [
-        "| policy | episodes | success | median conv. time [s] | median speed err. | "
+        "| policy | episodes | success | median conv. time [s] | median in band | median speed err. | "
         "median dir. err. [deg] | median yaw-rate RMS [rad/s] | median peak grasp force [N] | "
         "median effort |" + (" recovered | median recovery [s] |" if events else ""),
-        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
     ]
     failures: dict[str, dict[str, int]] = {}
     for p in policies:
@@ -124,7 +124,8 @@ def summary_table(rows: list[EpisodeRow]) -> str:
         conv = [m.convergence_time_s for m in ms if m.convergence_time_s is not None]
         lines.append(
             f"| {p} | {len(ms)} | {sum(m.converged for m in ms) / len(ms):.0%} | "
-            f"{_median(conv):.1f} | {_median([m.speed_error_rel for m in ms]):.2%} | "
+            f"{_median(conv):.1f} | {_median([m.in_band_fraction for m in ms]):.0%} | "
+            f"{_median([m.speed_error_rel for m in ms]):.2%} | "
             f"{_median([m.heading_error_deg for m in ms]):.2f} | "
             f"{_median([m.yaw_rate_rms for m in ms]):.4f} | "
             f"{_median([m.max_grasp_force_N for m in ms]):.2f} | "

@@ -7,6 +7,9 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     speed_error_rel: mean of | |v| - v_des | / v_des over the last ``STEADY_FRACTION``
         of the episode.
     heading_error_deg: mean |angle(v) - gamma| over the same window.
+    in_band_fraction: the share of that window in which both tolerances hold. Separates
+        a payload that settled (1.0) from one that hovers at the tolerances and counts
+        as converged only because its last excursion happened early enough.
     yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
     lateral_drift_m: distance of the payload CoM from the desired line (through its
         start point, along the final gamma) at the episode's end.
@@ -90,6 +93,7 @@ class EpisodeMetrics:
     max_abs_arm_deg: float
     failure: str | None
     recovery_time_s: float | None = None
+    in_band_fraction: float = math.nan
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -104,11 +108,18 @@ def direction_error_deg(velocity: np.ndarray, heading) -> np.ndarray:
     return _wrap_deg(np.degrees(np.arctan2(velocity[:, 1], velocity[:, 0]) - heading))
 
 
+def out_of_band(velocity: np.ndarray, target_speeds: np.ndarray, target_headings: np.ndarray,
+                direction_tolerance_deg: float = DIRECTION_TOLERANCE_DEG) -> np.ndarray:
+    """Per sample: is the payload's speed off by more than ``SPEED_TOLERANCE`` or its
+    direction by more than ``direction_tolerance_deg``?"""
+    speed = np.linalg.norm(velocity, axis=1)
+    bad = np.abs(speed - target_speeds) > SPEED_TOLERANCE * np.maximum(target_speeds, 1e-9)
+    bad |= np.abs(direction_error_deg(velocity, target_headings)) > direction_tolerance_deg
+    return bad
+
+
 def convergence_time(traj: Trajectory) -> float | None:
-    speed = np.linalg.norm(traj.payload_velocity, axis=1)
-    v = traj.target_speeds
-    bad = np.abs(speed - v) > SPEED_TOLERANCE * np.maximum(v, 1e-9)
-    bad |= np.abs(direction_error_deg(traj.payload_velocity, traj.target_headings)) > DIRECTION_TOLERANCE_DEG
+    bad = out_of_band(traj.payload_velocity, traj.target_speeds, traj.target_headings)
     if not bad.any():
         return _clean_time(traj.time[0])
     last_bad = int(np.flatnonzero(bad)[-1])
@@ -129,10 +140,8 @@ def settling_time(traj: Trajectory, start_s: float, end_s: float,
     if not window.any():
         return None
     t = traj.time[window]
-    vel = traj.payload_velocity[window]
-    v = traj.target_speeds[window]
-    bad = np.abs(np.linalg.norm(vel, axis=1) - v) > SPEED_TOLERANCE * np.maximum(v, 1e-9)
-    bad |= np.abs(direction_error_deg(vel, traj.target_headings[window])) > direction_tolerance_deg
+    bad = out_of_band(traj.payload_velocity[window], traj.target_speeds[window],
+                      traj.target_headings[window], direction_tolerance_deg)
     if not bad.any():
         return 0.0
     last_bad = int(np.flatnonzero(bad)[-1])
@@ -185,4 +194,5 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         max_abs_arm_deg=max_arm,
         failure=failure,
         recovery_time_s=recovery_time(traj),
+        in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], gamma))),
     )
