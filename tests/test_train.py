@@ -151,3 +151,19 @@ def test_train_config_validates_and_round_trips(tmp_path):
     path = tmp_path / "train.json"
     path.write_text(json.dumps(cfg.to_dict()))
     assert TrainConfig.from_json(path) == cfg
+
+
+def test_the_shipped_model_runs_out_of_the_box():
+    """`--policies adaptive,ppo:agents/models/ppo_r2.zip` must work from a clone."""
+    from pathlib import Path
+
+    from transport_env.config import TransportConfig
+    from transport_env.policies import load_policy
+
+    shipped = Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r2.zip"
+    config = TransportConfig(n_robots=12, payload_mass=2.4, layout="random", duration_s=1.0)
+    result = run_episode(load_policy(f"ppo:{shipped}"), config, seed=0)
+    assert result.trajectory.termination_reason is None  # no tip-over, drop or blow-up
+    actions = result.trajectory.actions
+    assert actions.shape[1:] == (12, 3) and np.all(np.abs(actions) <= 1.0)
+    assert np.abs(actions).max() > 0.1  # it drives, at an N it was never trained on
