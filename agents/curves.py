@@ -72,12 +72,21 @@ def reward_per_step(scalars: dict[str, Series]) -> dict[str, Series]:
     return out
 
 
+def _steps(value) -> np.ndarray:
+    """The timesteps of a Series, or of a list of (timesteps, summary) points."""
+    return value[0] if isinstance(value, tuple) else np.array([p[0] for p in value], dtype=np.int64)
+
+
+def _select(value, keep: np.ndarray):
+    """``value`` (a Series or a list of points) at the timesteps where ``keep`` holds."""
+    if isinstance(value, tuple):
+        return value[0][keep], value[1][keep]
+    return [p for p, k in zip(value, keep, strict=True) if k]
+
+
 def _start(launch: dict) -> int:
-    # value[0][0] is the first timestep of a Series (steps array first) and of a list of
-    # (timesteps, summary) points alike.
-    firsts = [value[0][0] for value in launch.values()
-              if len(value[0] if isinstance(value, tuple) else value)]
-    return int(min(firsts)) if firsts else 2**62
+    firsts = [int(_steps(value)[0]) for value in launch.values() if len(_steps(value))]
+    return min(firsts) if firsts else 2**62
 
 
 def stitch(launches: list[dict]) -> dict:
@@ -88,25 +97,18 @@ def stitch(launches: list[dict]) -> dict:
     for k, launch in enumerate(launches):
         cut = _start(launches[k + 1]) if k + 1 < len(launches) else 2**62
         for key, value in launch.items():
+            steps = _steps(value)
+            part = _select(value, steps < cut if isinstance(value, tuple) else steps <= cut)
             if isinstance(value, tuple):
-                keep = value[0] < cut
-                part = (value[0][keep], value[1][keep])
                 old = merged.get(key, (np.array([], dtype=np.int64), np.array([])))
                 merged[key] = (np.concatenate([old[0], part[0]]), np.concatenate([old[1], part[1]]))
             else:
-                merged.setdefault(key, []).extend(p for p in value if p[0] <= cut)
+                merged.setdefault(key, []).extend(part)
     return merged
 
 
 def _until(series: dict, last: int) -> dict:
-    out = {}
-    for key, value in series.items():
-        if isinstance(value, tuple):
-            keep = value[0] <= last
-            out[key] = (value[0][keep], value[1][keep])
-        else:
-            out[key] = [p for p in value if p[0] <= last]
-    return out
+    return {key: _select(value, _steps(value) <= last) for key, value in series.items()}
 
 
 def plot_training(run_dirs, path: str | Path, title: str | None = None, until: int | None = None) -> None:

@@ -34,6 +34,7 @@ import numpy as np
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+from stable_baselines3.common.save_util import load_from_zip_file
 
 from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
 from agents.env_copies import RANDOM, ConfigSource
@@ -241,18 +242,18 @@ records these values, not the config's)."""
 
 
 def _initial(value: Any) -> Any:
-    """A hyperparameter as SB3 stores it (a float, or a schedule) at the run's start."""
+    """A hyperparameter as SB3 saves it (a number, None, or a schedule) at the run's start."""
     return value(1.0) if callable(value) else value
 
 
-def _same_shape_space(saved: PPO, checkpoint: str | Path, space) -> dict[str, Any]:
+def _same_shape_space(saved_space, checkpoint: str | Path, space) -> dict[str, Any]:
     """Let a checkpoint resume on an env whose observation bounds moved but whose fields
     did not (the arm-angle bound went from 81 to 90 deg after ppo_r1). The networks
     never read the bounds (``ScaledObservation`` uses fixed scales), so only the shape
     must agree; SB3 compares whole Boxes and would refuse."""
-    if saved.observation_space.shape != space.shape:
+    if saved_space.shape != space.shape:
         raise ConfigError(f"checkpoint {checkpoint} takes observations of shape "
-                          f"{saved.observation_space.shape}, the env gives {space.shape}")
+                          f"{saved_space.shape}, the env gives {space.shape}")
     return {"observation_space": space}
 
 
@@ -273,18 +274,20 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             model = make_model(cfg, env, tb_dir)  # seeds python, numpy, torch and the envs
             config_name = "train_config.json"
         else:
-            saved = PPO.load(resume, device="cpu")
+            # The checkpoint's saved attributes, read without building a second model.
+            saved, _, _ = load_from_zip_file(resume, device="cpu")
             for name in RESUME_OVERRIDES:
-                before = saved.target_kl if name == "target_kl" else _initial(getattr(saved, name))
+                before = _initial(saved[name])
                 if before != getattr(cfg, name):
                     print(f"resume: {name} {before} (checkpoint) -> {getattr(cfg, name)} (config)")
             for name in CHECKPOINT_FIELDS:  # the rollout shape stays the checkpoint's
-                if getattr(saved, name) != getattr(cfg, name):
+                if saved[name] != getattr(cfg, name):
                     print(f"resume: {name}={getattr(cfg, name)} in the config is ignored; the "
-                          f"checkpoint's {getattr(saved, name)} is used")
-                record[name] = getattr(saved, name)
+                          f"checkpoint's {saved[name]} is used")
+                record[name] = saved[name]
             model = PPO.load(resume, env=env, device="cpu", tensorboard_log=str(tb_dir),
-                             custom_objects=_same_shape_space(saved, resume, env.observation_space),
+                             custom_objects=_same_shape_space(saved["observation_space"], resume,
+                                                              env.observation_space),
                              **{name: getattr(cfg, name) for name in RESUME_OVERRIDES})
             # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
             model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))

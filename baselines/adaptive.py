@@ -82,11 +82,12 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   observation: the target speed moves, or its heading relative to the target departs by
   more than the threshold, for 3 steps running, from a filtered estimate that its own
   yaw rate carries along. At the ``noisy`` scenario's 1 deg heading noise 10 deg is 10
-  sigma; the detector stays quiet up to several times that noise (``tests``), and a
-  sensor noisier than about 3 deg would need a higher threshold. ``"roles"`` chooses pusher/puller again by
-  the rule above from the new relative heading; ``"restart"`` also restarts its clock,
-  so the speed ramp and the pullers' early turn replay as at the start: the payload
-  slows while the pullers come round, then speeds up along the new leg. ``Theta_hat``
+  sigma; the detector stays quiet at 3 times that noise (``tests/test_adaptive.py``), and
+  a sensor noisier than about 3 deg would need a higher threshold. ``"roles"`` chooses
+  pusher/puller again by the rule above from the new relative heading; ``"restart"`` also
+  restarts its clock, so the speed ramp and the pullers' early turn replay as at the
+  start: the payload slows while the pullers come round, then speeds up along the new
+  leg. ``Theta_hat``
   is kept: the robot and its share of the load have not changed. ``"off"`` keeps the
   roles of t = 0 (the paper, which treats one straight segment). On ``waypoints``
   (60 deg turns) roles fixed at t = 0 left arms on their stops after a turn.

@@ -78,13 +78,16 @@ def run_report(policies: list[str], suites: tuple[ReportSuite, ...], out: Path, 
     return results
 
 
+def converged(rows: list[EpisodeRow], policy: str) -> tuple[int, int]:
+    """(episodes converged, episodes) of ``policy`` among ``rows``."""
+    ms = [r.metrics for r in rows if r.policy == policy]
+    return sum(m.converged for m in ms), len(ms)
+
+
 def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
     lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
     for suite, rows in results.items():
-        cells = []
-        for p in policies:
-            ms = [r.metrics for r in rows if r.policy == p]
-            cells.append(f"{sum(m.converged for m in ms)}/{len(ms)}")
+        cells = ["{}/{}".format(*converged(rows, p)) for p in policies]
         lines.append(f"| {suite} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -116,10 +119,7 @@ def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path
     x = np.arange(len(suites))
     fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
     for k, p in enumerate(policies):
-        rates = []
-        for suite in suites:
-            ms = [r.metrics for r in results[suite] if r.policy == p]
-            rates.append(sum(m.converged for m in ms) / len(ms))
+        rates = [k / n for k, n in (converged(results[suite], p) for suite in suites)]
         ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=p)
     ax.set_xticks(x, suites, rotation=30, ha="right")
     ax.set_ylabel("episodes converged")
