@@ -152,7 +152,7 @@ class AdaptiveController:
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
                  ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
                  arm_budget_margin_deg: float = 10.0, replan: str = "restart",
-                 replan_threshold_deg: float = 10.0):
+                 replan_threshold_deg: float = 10.0, adapt_until_s: float | None = None):
         if backward not in BACKWARD_MODES:
             raise ValueError(f"backward must be one of {BACKWARD_MODES}, got {backward!r}")
         if friction not in FRICTION_MODES:
@@ -167,6 +167,10 @@ class AdaptiveController:
             raise ValueError(f"control_dt must be positive, got {control_dt!r}")
         if not (math.isfinite(ramp_s) and ramp_s >= 0):
             raise ValueError(f"ramp_s must be >= 0, got {ramp_s!r}")
+        if adapt_until_s is not None and not (math.isfinite(adapt_until_s) and adapt_until_s >= 0):
+            raise ValueError(f"adapt_until_s must be >= 0 s or None, got {adapt_until_s!r}")
+        self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
+        self._clock = 0  # control steps since reset, for adapt_until_s
         self.spec = spec
         self.dt = float(control_dt)
         self.gains = gains or DEFAULT_GAINS
@@ -246,6 +250,7 @@ class AdaptiveController:
         self._heading_est.clear()
         self._jump_steps.clear()
         self.last.clear()
+        self._clock = 0
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -268,6 +273,7 @@ class AdaptiveController:
         sigma = np.array([self._sigma[a] for a in agents])
         elapsed = np.array([self._steps[a] * self.dt for a in agents])
         u, theta_hat, log = self._step(obs, sigma, theta_hat, elapsed)
+        self._clock += 1
         out = {}
         for k, a in enumerate(agents):
             self._theta_hat[a] = theta_hat[k]
@@ -382,7 +388,8 @@ class AdaptiveController:
         tau_star = motor_torques(tau, self.r, self.b)
         u = np.clip(tau_star / self.limits, -1.0, 1.0)
         rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
-        frozen = np.zeros(len(s), dtype=bool)
+        calibrated = self.adapt_until_s is not None and self._clock * self.dt >= self.adapt_until_s - 1e-9
+        frozen = np.full(len(s), calibrated)
         if self.freeze_limit is not None:
             frozen |= np.abs(phi) > self.freeze_limit
         if self.freeze_on_saturation:
@@ -403,3 +410,25 @@ class FixedGainController(AdaptiveController):
     @classmethod
     def for_env(cls, env, gains=None, **kwargs) -> FixedGainController:
         return super().for_env(env, gains or "fixed", **kwargs)
+
+
+CALIBRATION_S = 20.0
+"""Default adaptation time of ``CalibratedFixedController``: past every layout's
+convergence on the stress scenarios (median 3 s), before their events at 20-30 s."""
+
+
+class CalibratedFixedController(AdaptiveController):
+    """The adaptive controller that stops adapting after ``adapt_until_s`` seconds and
+    holds its estimate from then on: a fixed law calibrated on the task as it was, the
+    way a controller is tuned on the bench and then deployed. Unlike ``fixed-gain`` it
+    has absorbed whatever the nominal model leaves out (rolling resistance, the
+    robot's share of the load) by the time it freezes. Policy spec
+    ``calibrated[:SECONDS]``."""
+
+    @classmethod
+    def for_env(cls, env, adapt_until_s: float | str | None = None, **kwargs) -> CalibratedFixedController:
+        try:
+            seconds = CALIBRATION_S if adapt_until_s is None else float(adapt_until_s)
+        except ValueError:
+            raise ValueError(f"calibrated:SECONDS needs a number of seconds, got {adapt_until_s!r}") from None
+        return super().for_env(env, adapt_until_s=seconds, **kwargs)

@@ -15,7 +15,9 @@ from baselines.dynamics import RobotParams, motor_torques, regressor
 from baselines.gains import DEFAULT_GAINS, PAPER_GAINS, Gains
 from transport_env import OBS_FIELDS, OBS_INDEX, Policy, TransportConfig
 from transport_env.evaluation import run_episode
-from transport_env.metrics import direction_error_deg
+from transport_env.metrics import SPEED_TOLERANCE, direction_error_deg, settling_time
+from transport_env.policies import load_policy
+from transport_env.scenarios import get_scenario
 
 PAPER = dict(n_robots=8, payload_mass=1.0, payload_inertia=0.33, target_speed=0.2,
              target_heading_deg=30.0, layout="random")
@@ -152,6 +154,28 @@ def test_adaptation_law_and_switches():
     on.reset()
     on.act({"a": obs[0]})
     assert on.theta_hat("a").shape == theta0.shape  # fresh estimate after reset
+
+
+def test_calibrated_controller_adapts_then_holds_its_estimate():
+    spec = TransportConfig().robot
+    rng = np.random.default_rng(2)
+    obs = [_random_obs(rng) for _ in range(20)]
+    common = dict(bounds=None, freeze_margin_deg=None, freeze_on_saturation=False)
+    calibrated = AdaptiveController(spec, 0.01, adapt_until_s=0.1, **common)
+    adaptive = AdaptiveController(spec, 0.01, **common)
+    for k, o in enumerate(obs):
+        calibrated.act({"a": o})
+        adaptive.act({"a": o})
+        if k == 9:  # ten steps of 10 ms: the calibration is over
+            held = calibrated.theta_hat("a")
+            np.testing.assert_array_equal(held, adaptive.theta_hat("a"))
+    np.testing.assert_array_equal(calibrated.theta_hat("a"), held)
+    assert not np.allclose(adaptive.theta_hat("a"), held)
+    calibrated.reset()
+    calibrated.act({"a": obs[0]})
+    assert not np.array_equal(calibrated.theta_hat("a"), calibrated.theta0)  # adapts again
+    with pytest.raises(ValueError, match="adapt_until_s"):
+        AdaptiveController(spec, 0.01, adapt_until_s=-1.0)
 
 
 def test_roles_and_backward_modes():
@@ -355,6 +379,30 @@ def test_adaptation_removes_steady_state_error():
     assert adaptive["speed_err"] < 0.02
     assert fixed_wrong["speed_err"] > 5 * adaptive["speed_err"]
     assert fixed_exact["speed_err"] > adaptive["speed_err"]
+
+
+MASS_CHANGE_WINDOW_S = 20.0
+"""Issue 4: the speed error must be back under 5% within 20 s of the doubling."""
+
+
+def test_adaptation_absorbs_the_mass_change_and_a_calibrated_fixed_law_does_not():
+    """``mass-change``: rolling drag grows with the carried weight. The adaptive law
+    re-absorbs it; the same law frozen after 20 s of calibration keeps the new error."""
+    scenario = get_scenario("mass-change")
+    change = scenario.config(0).mass_change.time_s
+    config = scenario.config(0).replace(duration_s=change + MASS_CHANGE_WINDOW_S)
+    errors = {}
+    for spec in ("adaptive", "calibrated"):
+        traj = run_episode(load_policy(spec), config, seed=0).trajectory
+        after = traj.time >= change
+        speed = np.linalg.norm(traj.payload_velocity[after], axis=1)
+        errors[spec] = np.abs(speed / traj.target_speeds[after] - 1.0)
+        settle = settling_time(traj, change, math.inf)
+        print(f"\n{spec}: largest speed error after the change {errors[spec].max():.2%}, "
+              f"last 5 s {errors[spec][-500:].mean():.2%}, settling (5%, 3 deg) {settle} s")
+    assert errors["adaptive"].max() < SPEED_TOLERANCE
+    assert errors["adaptive"][-500:].max() < 0.001  # the drag is absorbed, not merely bounded
+    assert errors["calibrated"][-500:].min() > SPEED_TOLERANCE
 
 
 @pytest.mark.slow

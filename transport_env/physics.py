@@ -18,6 +18,11 @@ from transport_env.scene import build_model, yaw_quat
 _FREE_QPOS = 7
 _FREE_DOF = 6
 
+ROLLING_RESISTANCE_SPEED = 0.005
+"""Wheel-rim speed, m/s, below which the rolling-resistance moment fades (``tanh``). A
+true sign function would flip the moment every step at standstill and make a parked
+robot chatter; 5 mm/s is 2.5% of the paper's 0.2 m/s."""
+
 
 class TransportPhysics:
     """The compiled model and its data, with named accessors.
@@ -58,6 +63,19 @@ class TransportPhysics:
         self.wheel_qpos = np.array(
             [[m.jnt_qposadr[jid(f"robot_{i}_wheel_{s}")] for s in ("right", "left")] for i in robots]
         )
+        wheel_joints = np.array(
+            [[jid(f"robot_{i}_wheel_{s}") for s in ("right", "left")] for i in robots]
+        )
+        self.wheel_joint = wheel_joints
+        self.wheel_body = np.array(
+            [[bid(f"robot_{i}_wheel_{s}") for s in ("right", "left")] for i in robots]
+        )
+        wheel_of_geom = np.full(m.ngeom, -1)
+        for k, name in enumerate(f"robot_{i}_wheel_{s}" for i in robots for s in ("right", "left")):
+            wheel_of_geom[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = k
+        self._wheel_of_geom = wheel_of_geom
+        self.rolling_resistance = float(config.robot.wheel_rolling_resistance)
+        self._contact_force = np.zeros(6)
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
         )
@@ -129,7 +147,36 @@ class TransportPhysics:
         self.data.ctrl[self.actuators] = normalised
 
     def step(self, nstep: int) -> None:
-        mujoco.mj_step(self.model, self.data, nstep)
+        """Advance ``nstep`` physics steps, refreshing the rolling resistance before each."""
+        if self.rolling_resistance == 0.0:
+            mujoco.mj_step(self.model, self.data, nstep)
+            return
+        for _ in range(nstep):
+            self._apply_rolling_resistance()
+            mujoco.mj_step(self.model, self.data)
+
+    def _apply_rolling_resistance(self) -> None:
+        # An external moment about the axle, from the floor, as real rolling resistance
+        # is (the contact patch's pressure sits ahead of the axle); a joint torque
+        # would be an internal brake that also twists the chassis.
+        d = self.data
+        r = self.config.robot.wheel_radius
+        load = self.wheel_normal_forces().ravel()
+        rate = d.qvel[self.wheel_dof].ravel()
+        moment = -self.rolling_resistance * r * load * np.tanh(rate * r / ROLLING_RESISTANCE_SPEED)
+        axes = d.xaxis[self.wheel_joint.ravel()]
+        d.xfrc_applied[self.wheel_body.ravel(), 3:] = moment[:, None] * axes
+
+    def wheel_normal_forces(self) -> np.ndarray:
+        """(N, 2) normal force of the floor on each drive wheel (right, left), N."""
+        d = self.data
+        loads = np.zeros(2 * self.n)
+        for k in range(d.ncon):
+            wheel = max(self._wheel_of_geom[d.contact.geom1[k]], self._wheel_of_geom[d.contact.geom2[k]])
+            if wheel >= 0:
+                mujoco.mj_contactForce(self.model, d, k, self._contact_force)
+                loads[wheel] += self._contact_force[0]
+        return loads.reshape(self.n, 2)
 
     # ------------------------------------------------------------------ robots
     def proprioception(self) -> tuple[np.ndarray, ...]:

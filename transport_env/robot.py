@@ -33,6 +33,10 @@ from transport_env.errors import ConfigError, check_positive, check_range
 GRAVITY = 9.81
 """Standard gravity used by the scene, m/s^2."""
 
+MAX_ROLLING_RESISTANCE = 0.2
+"""Largest accepted ``RobotSpec.wheel_rolling_resistance``; soft rubber on carpet is
+about 0.05, a tyre on hard floor 0.01."""
+
 ARM_SAFE_FRACTION = 0.9
 """The arm's range is this fraction of +-90 deg: +-90 deg is singular for the controller
 (cos(phi) appears in a denominator of the paper's manifold, eq. 20)."""
@@ -67,6 +71,12 @@ class RobotSpec:
         wheel_damping: viscous friction of each wheel axle, N m s/rad.
         arm_damping: viscous friction of the arm joint, N m s/rad.
         wheel_friction: sliding friction coefficient of the tyres on the floor.
+        wheel_rolling_resistance: rolling-resistance coefficient ``C_rr`` of the drive
+            wheels, dimensionless, in [0, 0.2]. Each wheel feels a moment
+            ``C_rr * r * F_n`` against its rolling, ``F_n`` being its normal load, so
+            the payload's weight shows up as drag at constant speed. 0 (the default,
+            and the paper's model, whose only friction is viscous joint friction)
+            turns it off. No controller model includes it.
         payload_capacity: payload mass per robot the design carries without tipping,
             kg. Measured by ``tests/test_carrying.py`` with zero action for 60 s and
             under full-torque manoeuvres; the config refuses heavier payloads.
@@ -90,6 +100,7 @@ class RobotSpec:
     wheel_damping: float = 0.002
     arm_damping: float = 0.01
     wheel_friction: float = 1.0
+    wheel_rolling_resistance: float = 0.0
     payload_capacity: float = 0.4
 
     def __post_init__(self) -> None:
@@ -101,6 +112,8 @@ class RobotSpec:
             check_positive(f"robot.{name}", getattr(self, name))
         for name in ("wheel_damping", "arm_damping"):
             check_range(f"robot.{name}", getattr(self, name), 0.0, math.inf)
+        check_range("robot.wheel_rolling_resistance", self.wheel_rolling_resistance, 0.0,
+                    MAX_ROLLING_RESISTANCE)
         check_range("robot.arm_limit_deg", self.arm_limit_deg, 1.0, 89.0)
         if len(self.chassis_half_size) != 3:
             raise ConfigError("robot.chassis_half_size must have 3 entries (x, y, z)")

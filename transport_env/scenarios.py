@@ -16,6 +16,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig, schedule_fields
 from transport_env.errors import ConfigError
+from transport_env.robot import RobotSpec
 
 
 @dataclass(frozen=True)
@@ -163,8 +164,17 @@ register(Scenario("noisy", "paper scenario with sensor noise (obs_noise=1: headi
 register(Scenario("robot-failure", "paper scenario; robot_0's motors go limp at t=20 s, it keeps "
                   "holding the payload, 60 s",
                   _stress(motor_failures=({"robot": 0, "time_s": 20.0},))))
-register(Scenario("mass-change", "paper scenario; the payload's mass and inertia double at t=30 s, 60 s",
-                  _stress(mass_change={"time_s": 30.0, "factor": 2.0})))
+MASS_CHANGE_ROLLING_RESISTANCE = 0.1
+"""``C_rr`` of the ``mass-change`` scenario's wheels. The payload is carried, so at
+constant speed its mass needs no force; only a load-dependent drag makes the doubling
+felt at steady state. On seed 0, at 0.05 the doubling (half capacity to capacity) moved a
+calibrated fixed law's speed by 2.5%, inside the 5% band; at 0.1 by 7.6%."""
+register(Scenario("mass-change", f"paper scenario at half capacity ({_CAPACITY / 2:g} kg) on wheels "
+                  f"with rolling resistance C_rr={MASS_CHANGE_ROLLING_RESISTANCE:g}; the payload's mass "
+                  f"and inertia double at t=30 s, 60 s",
+                  _stress(payload_mass=_CAPACITY / 2, payload_inertia=0.33 * _CAPACITY / 2,
+                          robot=RobotSpec(wheel_rolling_resistance=MASS_CHANGE_ROLLING_RESISTANCE),
+                          mass_change={"time_s": 30.0, "factor": 2.0})))
 register(Scenario("waypoints", "three straight legs: 0.2 m/s at 30 deg, 0.15 m/s at 90 deg from "
                   "t=30 s, 0.2 m/s at -30 deg from t=60 s; 90 s",
                   _stress(duration_s=90.0, **schedule_fields(WAYPOINT_LEGS))))
