@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
+from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory
 from transport_env.config import MAX_ROBOTS, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
@@ -39,6 +41,11 @@ RANDOM = "random"
 suites' payload randomisation with a chosen N range)."""
 
 OBS_DIM = len(OBS_FIELDS)
+
+
+def obs_dim(memory: MemorySpec | None) -> int:
+    """Width of a slot's observation: the env's fields, then the memory's if any."""
+    return OBS_DIM + (len(MEMORY_FIELDS) if memory is not None else 0)
 
 
 @functools.cache
@@ -144,7 +151,8 @@ class EnvCopy:
 
     render_mode = None  # SB3's VecEnv asks every env for it
 
-    def __init__(self, source: ConfigSource, copy_seed: int, first_fraction: float = 1.0):
+    def __init__(self, source: ConfigSource, copy_seed: int, first_fraction: float = 1.0,
+                 memory: MemorySpec | None = None):
         self.source = source
         self.first_fraction = first_fraction  # of the first episode's duration, after each seed()
         self.max_robots = source.max_robots
@@ -152,7 +160,9 @@ class EnvCopy:
         self.config: TransportConfig | None = None
         self.physics_s = 0.0  # wall time inside TransportEnv.step/reset
         self.builds = 0
-        self._obs = np.zeros((self.max_robots, OBS_DIM), dtype=np.float32)
+        self.memory_spec = memory
+        self.memory = None if memory is None else VelocityErrorMemory(memory, self.max_robots)
+        self._obs = np.zeros((self.max_robots, obs_dim(memory)), dtype=np.float32)
         self.seed(copy_seed)
         # Build the first episode's env now so the spaces are known before any reset.
         self._use_config(self._episode(0)[1])
@@ -178,7 +188,9 @@ class EnvCopy:
         self._return = 0.0
         self._length = 0
         self._terms = dict.fromkeys(REWARD_TERMS, 0.0)
-        return self._fill(obs)
+        if self.memory is not None:
+            self.memory.reset(len(obs))
+        return self._fill(self._observe(obs))
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, float, bool, EpisodeEnd | None]:
         """Step with (max_robots, 3) actions; rows of padded slots are ignored.
@@ -200,9 +212,9 @@ class EnvCopy:
             self._terms[name] += value
         terminated, truncated = terms[first], truncs[first]
         if not (terminated or truncated):
-            return self._fill(obs), reward, False, None
+            return self._fill(self._observe(obs)), reward, False, None
         end = EpisodeEnd(
-            terminal_observation=np.stack(list(obs.values())).astype(np.float32),
+            terminal_observation=self._observe(obs),
             truncated=bool(truncated and not terminated),
             episode_return=self._return,
             length=self._length,
@@ -229,21 +241,31 @@ class EnvCopy:
             return
         if self.env is not None:
             self.env.close()
+        if self.memory_spec is not None and self.memory_spec.control_dt != config.control_dt:
+            raise ConfigError(f"memory.control_dt={self.memory_spec.control_dt} must equal the "
+                              f"episode's control_dt={config.control_dt}")
         self.env = TransportEnv(config)
         self.config = config
         self.builds += 1
 
-    def _fill(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+    def _observe(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """(N, width) float32: the robots' observations, each advanced through the memory."""
+        real = np.stack(list(obs.values())).astype(np.float32)
+        return real if self.memory is None else self.memory.augment(real)
+
+    def _fill(self, real: np.ndarray) -> np.ndarray:
         self._obs[:] = 0.0
-        self._obs[: len(obs)] = np.stack(list(obs.values()))
+        self._obs[: len(real)] = real
         return self._obs.copy()
 
 
 class CopyGroup:
     """The env copies one process owns, stepped in order."""
 
-    def __init__(self, source: ConfigSource, copy_seeds: list[int], first_fractions: list[float]):
-        self.copies = [EnvCopy(source, s, f) for s, f in zip(copy_seeds, first_fractions, strict=True)]
+    def __init__(self, source: ConfigSource, copy_seeds: list[int], first_fractions: list[float],
+                 memory: MemorySpec | None = None):
+        self.copies = [EnvCopy(source, s, f, memory)
+                       for s, f in zip(copy_seeds, first_fractions, strict=True)]
 
     def seed(self, copy_seeds: list[int]) -> None:
         for copy, s in zip(self.copies, copy_seeds, strict=True):
@@ -275,7 +297,7 @@ class CopyGroup:
     def spaces(self):
         env = self.copies[0].env
         agent = env.possible_agents[0]
-        return env.observation_space(agent), env.action_space(agent)
+        return memory_space(env.observation_space(agent), self.copies[0].memory_spec), env.action_space(agent)
 
     def n_robots(self) -> np.ndarray:
         return np.asarray([c.n_robots for c in self.copies])
@@ -315,8 +337,17 @@ def dispatch(group: CopyGroup, cmd: str, data: Any) -> Any:
     raise ValueError(f"unknown command {cmd!r}")
 
 
+def memory_space(space: spaces.Box, memory: MemorySpec | None) -> spaces.Box:
+    """The env's observation Box, extended by the memory fields' bounds (+-limit)."""
+    if memory is None:
+        return space
+    bound = np.full(len(MEMORY_FIELDS), memory.limit, dtype=np.float32)
+    return spaces.Box(np.concatenate([space.low, -bound]), np.concatenate([space.high, bound]),
+                      dtype=np.float32)
+
+
 def worker(remote, parent_remote, source: ConfigSource, copy_seeds: list[int],
-           first_fractions: list[float]) -> None:
+           first_fractions: list[float], memory: MemorySpec | None = None) -> None:
     """Process loop: build the copies, then answer (cmd, data) with (ok, result).
 
     An exception is sent back as (False, traceback text) so the parent raises it with
@@ -324,7 +355,7 @@ def worker(remote, parent_remote, source: ConfigSource, copy_seeds: list[int],
     """
     parent_remote.close()
     try:
-        group = CopyGroup(source, copy_seeds, first_fractions)
+        group = CopyGroup(source, copy_seeds, first_fractions, memory)
         remote.send((True, None))
     except Exception:
         remote.send((False, traceback.format_exc()))

@@ -19,6 +19,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from agents.memory import MEMORY_FIELDS, MemorySpec
 from transport_env.observation import OBS_FIELDS
 
 OBS_SCALE = MappingProxyType({
@@ -35,15 +36,26 @@ OBS_SCALE = MappingProxyType({
 """Divisor of each observation field, by name."""
 
 
-class ScaledObservation(BaseFeaturesExtractor):
-    """obs / OBS_SCALE, field by field; no parameters."""
+MEMORY_SCALE = 0.5
+"""Divisor of the memory fields (``agents.memory``), s: a 1.5% bias held for the 20 s
+time constant integrates to 0.3 s, a sample at the 10% band edge to at most 2 s."""
 
-    def __init__(self, observation_space: spaces.Box):
+
+class ScaledObservation(BaseFeaturesExtractor):
+    """obs / OBS_SCALE, field by field; no parameters.
+
+    ``memory``: the ``agents.memory.MemorySpec`` (as a dict) of a model whose observations
+    carry the memory fields after the env's; kept in the saved policy kwargs, so a loaded
+    model says which features it needs (``agents.ppo_policy`` reads it)."""
+
+    def __init__(self, observation_space: spaces.Box, memory: dict | None = None):
         super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
-        if observation_space.shape != (len(OBS_FIELDS),):
-            raise ValueError(f"expected observations of shape ({len(OBS_FIELDS)},), "
+        names = OBS_FIELDS + (MEMORY_FIELDS if memory is not None else ())
+        if observation_space.shape != (len(names),):
+            raise ValueError(f"expected observations of shape ({len(names)},) ({', '.join(names)}), "
                              f"got {observation_space.shape}")
-        scale = np.array([OBS_SCALE[name] for name in OBS_FIELDS], dtype=np.float32)
+        self.memory = None if memory is None else MemorySpec.from_dict(memory)
+        scale = np.array([OBS_SCALE.get(name, MEMORY_SCALE) for name in names], dtype=np.float32)
         self.register_buffer("inv_scale", th.as_tensor(1.0 / scale))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:

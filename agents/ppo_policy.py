@@ -2,7 +2,9 @@
 
 Every robot runs the same network on its own observation; ``act`` stacks all agents'
 observations into one batch and makes one deterministic ``predict`` call. The
-observation is local and fixed-size, so a model trained at one N runs at any other.
+observation is local and fixed-size, so a model trained at one N runs at any other. A
+model trained with memory (``agents.memory``; its policy kwargs carry the ``MemorySpec``)
+gets each robot's velocity-error integrals appended, built here exactly as in training.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3 import PPO
 
+from agents.env_copies import memory_space
+from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
@@ -35,29 +39,52 @@ def load_model(path: str | Path) -> PPO:
     return _load(str(p), p.stat().st_mtime_ns)
 
 
+def model_memory(model: PPO) -> MemorySpec | None:
+    """The ``MemorySpec`` a model was trained with, or None for a memoryless one."""
+    memory = model.policy_kwargs.get("features_extractor_kwargs", {}).get("memory")
+    return None if memory is None else MemorySpec.from_dict(memory)
+
+
 class PPOPolicy:
     """Deterministic actions of a shared SB3 PPO policy for every agent."""
 
     def __init__(self, model: PPO):
         self.model = model
+        self.memory_spec = model_memory(model)
+        self._memory: dict[str, np.ndarray] = {}  # agent -> its integrals
 
     @classmethod
     def for_env(cls, env: TransportEnv, path: str) -> PPOPolicy:
         model = load_model(path)
+        policy = cls(model)
         agent = env.possible_agents[0]
-        expected = env.observation_space(agent).shape
+        expected = memory_space(env.observation_space(agent), policy.memory_spec).shape
         if model.observation_space.shape != expected:
             raise ConfigError(f"ppo model {path!r} takes observations of shape "
                               f"{model.observation_space.shape}, the env gives {expected}")
-        return cls(model)
+        if policy.memory_spec is not None and policy.memory_spec.control_dt != env.config.control_dt:
+            raise ConfigError(f"ppo model {path!r} integrates its memory at control_dt="
+                              f"{policy.memory_spec.control_dt}, the env steps at {env.config.control_dt}")
+        return policy
 
     def reset(self, seed: int | None = None) -> None:
-        """Nothing to reset: the policy is memoryless and deterministic."""
+        """Forget the memory (the policy is deterministic)."""
+        self._memory.clear()
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = list(observations)
         batch = np.stack([observations[a] for a in agents]).astype(np.float32, copy=False)
+        if self.memory_spec is not None:
+            batch = self._augment(agents, batch)
         # predict clips to the action space, as the env would.
         actions, _ = self.model.predict(batch, deterministic=True)
         actions = actions.astype(np.float32, copy=False)
         return {a: actions[i] for i, a in enumerate(agents)}
+
+    def _augment(self, agents: list[str], batch: np.ndarray) -> np.ndarray:
+        memory = VelocityErrorMemory(self.memory_spec, len(agents))
+        memory.state = np.stack([self._memory.get(a, np.zeros(len(MEMORY_FIELDS))) for a in agents])
+        out = memory.augment(batch)
+        for i, a in enumerate(agents):
+            self._memory[a] = memory.state[i]
+        return out

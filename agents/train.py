@@ -38,6 +38,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 
 from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
 from agents.env_copies import RANDOM, ConfigSource
+from agents.memory import MemorySpec
 from agents.networks import ScaledObservation
 from agents.vec_env import ScaledReward, TransportVecEnv
 from transport_env.config import TransportConfig
@@ -73,6 +74,12 @@ class TrainConfig:
             without saturating most actions at the +-1 clip from the first step.
         reward_scale: factor on the rewards PPO learns from; None means 1 - gamma, which
             makes value targets O(1) (see ``vec_env.ScaledReward``).
+        memory: append each robot's velocity-error integrals (``agents.memory``, default
+            ``MemorySpec``) to its observation, giving the policy integral action.
+        init_from: a saved model whose weights start a new run (not a resume: fresh
+            optimiser, timesteps from 0). Its networks may read fewer inputs than this
+            run's (a memoryless model starting a run with memory): the new inputs' first-
+            layer weights start at zero, so the new model starts as the old one's policy.
     Attributes (run):
         total_timesteps: SB3 timesteps (slot steps) from the run's start.
         seed: the one seed of the run.
@@ -107,6 +114,8 @@ class TrainConfig:
     net_arch: tuple[int, ...] = (64, 64)
     log_std_init: float = -0.5
     reward_scale: float | None = None
+    memory: bool = False
+    init_from: str | None = None
     total_timesteps: int = 50_000_000
     seed: int = 0
     torch_threads: int = 1
@@ -150,6 +159,10 @@ class TrainConfig:
     # ------------------------------------------------------------------ derived
     def source(self) -> ConfigSource:
         return ConfigSource(self.scenario, self.n_range, self.duration_s, self.reward)
+
+    @property
+    def memory_spec(self) -> MemorySpec | None:
+        return MemorySpec() if self.memory else None
 
     @property
     def effective_reward_scale(self) -> float:
@@ -212,12 +225,15 @@ def derived_seed(seed: int, timesteps: int) -> int:
 
 
 def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv:
-    return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers)
+    return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers,
+                           memory=cfg.memory_spec)
 
 
 def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
     policy_kwargs = {
         "features_extractor_class": ScaledObservation,
+        "features_extractor_kwargs": {"memory": None if cfg.memory_spec is None
+                                      else cfg.memory_spec.to_dict()},
         "net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
         "activation_fn": th.nn.Tanh,
         "log_std_init": cfg.log_std_init,
@@ -257,6 +273,36 @@ def _same_shape_space(saved_space, checkpoint: str | Path, space) -> dict[str, A
     return {"observation_space": space}
 
 
+def warm_start(model: PPO, path: str | Path) -> list[str]:
+    """Load the weights of the model at ``path`` into ``model``; returns the names of the
+    tensors that were widened. A first-layer weight of the old model may have fewer input
+    columns than the new one: those are copied and the new columns stay zero, so the new
+    model's outputs equal the old one's whatever the new inputs are. Any other mismatch
+    is an error."""
+    _, params, _ = load_from_zip_file(path, device="cpu")
+    old = params["policy"]
+    new = model.policy.state_dict()
+    if set(old) != set(new):
+        raise ConfigError(f"init_from {path}: its networks differ from this run's "
+                          f"(tensors {sorted(set(old) ^ set(new))})")
+    widened = []
+    for name, tensor in old.items():
+        target = new[name]
+        if name.endswith("inv_scale"):  # ScaledObservation's fixed scales: this run's own
+            continue
+        if tensor.shape == target.shape:
+            target.copy_(tensor)
+        elif tensor.ndim == 2 and tensor.shape[0] == target.shape[0] and tensor.shape[1] < target.shape[1]:
+            target.zero_()
+            target[:, : tensor.shape[1]] = tensor
+            widened.append(name)
+        else:
+            raise ConfigError(f"init_from {path}: {name} has shape {tuple(tensor.shape)}, this run's "
+                              f"{tuple(target.shape)}; only first-layer inputs may be added")
+    model.policy.load_state_dict(new)
+    return widened
+
+
 def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
     """Run (or resume) one training run; see the module docstring for what it writes."""
     out = Path(cfg.out_dir)
@@ -272,6 +318,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
         record = cfg.to_dict()
         if resume is None:
             model = make_model(cfg, env, tb_dir)  # seeds python, numpy, torch and the envs
+            if cfg.init_from is not None:
+                widened = warm_start(model, cfg.init_from)
+                print(f"init_from {cfg.init_from}: weights loaded" +
+                      (f"; new inputs start at zero in {', '.join(widened)}" if widened else ""))
             config_name = "train_config.json"
         else:
             # The checkpoint's saved attributes, read without building a second model.

@@ -57,17 +57,16 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.env_copies import OBS_DIM, ConfigSource, CopyGroup, EpisodeEnd, dispatch, worker
-
-_PAD_OBS = np.zeros(OBS_DIM, dtype=np.float32)
-_PAD_OBS.flags.writeable = False  # shared by every padded slot's info: nobody may edit it
+from agents.env_copies import ConfigSource, CopyGroup, EpisodeEnd, dispatch, obs_dim, worker
+from agents.memory import MemorySpec
 
 
 class _InProcess:
     """A CopyGroup in this process, behind the same send/recv as a worker."""
 
-    def __init__(self, source: ConfigSource, copy_seeds: list[int], first_fractions: list[float]):
-        self.group = CopyGroup(source, copy_seeds, first_fractions)
+    def __init__(self, source: ConfigSource, copy_seeds: list[int], first_fractions: list[float],
+                 memory: MemorySpec | None):
+        self.group = CopyGroup(source, copy_seeds, first_fractions, memory)
         self._reply: Any = None
 
     def send(self, cmd: str, data: Any = None) -> None:
@@ -84,11 +83,12 @@ class _Worker:
     """A CopyGroup in a child process (one Pipe)."""
 
     def __init__(self, source: ConfigSource, copy_seeds: list[int], first_fractions: list[float],
-                 ctx: mp.context.BaseContext):
+                 memory: MemorySpec | None, ctx: mp.context.BaseContext):
         self.remote, work_remote = ctx.Pipe()
         # daemon: a crashed trainer must not leave workers behind.
         self.process = ctx.Process(target=worker, daemon=True,
-                                   args=(work_remote, self.remote, source, copy_seeds, first_fractions))
+                                   args=(work_remote, self.remote, source, copy_seeds, first_fractions,
+                                         memory))
         self.process.start()
         work_remote.close()
 
@@ -122,10 +122,13 @@ class TransportVecEnv(VecEnv):
             "fork" is refused as unsafe with torch threads in the parent.
         stagger: cut the first episode of copy k after each seed to (k + 1) / n_copies of
             its duration (module docstring).
+        memory: append each robot's velocity-error integrals (``agents.memory``) to its
+            observation; None gives the env's observation alone.
     """
 
     def __init__(self, source: ConfigSource, n_copies: int, seed: int = 0, n_workers: int = 0,
-                 start_method: str = "forkserver", stagger: bool = True):
+                 start_method: str = "forkserver", stagger: bool = True,
+                 memory: MemorySpec | None = None):
         if n_copies < 1:
             raise ValueError(f"n_copies must be >= 1, got {n_copies}")
         if not 0 <= n_workers <= n_copies:
@@ -136,16 +139,21 @@ class TransportVecEnv(VecEnv):
         self.n_copies = n_copies
         self.max_robots = source.max_robots
         self.n_workers = n_workers
+        self.obs_dim = obs_dim(memory)
+        self._pad_obs = np.zeros(self.obs_dim, dtype=np.float32)
+        self._pad_obs.flags.writeable = False  # shared by every padded slot's info: nobody may edit it
         self._copy_seeds = [seed + k for k in range(n_copies)]
         self._pending_seeds: list[int] | None = None
         # Contiguous blocks: worker w owns copies blocks[w], so slot order = copy order.
         self._blocks = [b.tolist() for b in np.array_split(np.arange(n_copies), max(n_workers, 1))]
         fractions = [(k + 1) / n_copies if stagger else 1.0 for k in range(n_copies)]
         if n_workers == 0:
-            self._groups: list[_InProcess | _Worker] = [_InProcess(source, self._copy_seeds, fractions)]
+            self._groups: list[_InProcess | _Worker] = [
+                _InProcess(source, self._copy_seeds, fractions, memory)]
         else:
             ctx = mp.get_context(start_method)
-            self._groups = [_Worker(source, [self._copy_seeds[k] for k in b], [fractions[k] for k in b], ctx)
+            self._groups = [_Worker(source, [self._copy_seeds[k] for k in b], [fractions[k] for k in b],
+                                    memory, ctx)
                             for b in self._blocks]
             try:
                 for g in self._groups:
@@ -204,7 +212,7 @@ class TransportVecEnv(VecEnv):
         self._n_robots = np.concatenate([r[1] for r in replies])
         self._pending_seeds = None
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return obs.reshape(self.num_envs, OBS_DIM)
+        return obs.reshape(self.num_envs, self.obs_dim)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._step_started = time.perf_counter()
@@ -215,14 +223,14 @@ class TransportVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         replies = [g.recv() for g in self._groups]
         m = self.max_robots
-        obs = np.concatenate([r[0] for r in replies]).reshape(self.num_envs, OBS_DIM)
+        obs = np.concatenate([r[0] for r in replies]).reshape(self.num_envs, self.obs_dim)
         copy_rewards = np.concatenate([r[1] for r in replies])
         n_stepped = np.concatenate([r[2] for r in replies])  # N of the episode just stepped
         active = np.arange(m)[None, :] < n_stepped[:, None]  # (n_copies, m)
         rewards = np.where(active, copy_rewards[:, None], 0.0).astype(np.float32).ravel()
         dones = ~active
         infos: list[dict[str, Any]] = [
-            {"terminal_observation": _PAD_OBS, "TimeLimit.truncated": False} if pad else {}
+            {"terminal_observation": self._pad_obs, "TimeLimit.truncated": False} if pad else {}
             for pad in dones.ravel()
         ]
         for block, reply in zip(self._blocks, replies, strict=True):

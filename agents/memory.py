@@ -1,0 +1,110 @@
+"""Agent-side memory: integrals of a robot's own velocity error, appended to its observation.
+
+The env's observation is the present only, so a policy that reads it has no integral
+action: a steady bias that depends on the layout (PPO's ``ppo_r2`` runs 1-2% slow or fast
+and 1.5 deg to one side) cannot be removed by a function of the present. The adaptive
+controller removes it because its parameter estimates integrate its errors. This module
+gives a learned policy the same kind of state, built from nothing but the robot's own
+observations, so it still sees exactly what an RL agent sees.
+
+Each robot's core moves with the payload once the team is in steady transport, so its own
+velocity in the target frame, ``forward_speed * (cos, sin)(heading relative to target)``,
+is the payload's. Its errors, relative to the target speed, are
+
+    e_along   = (forward_speed * cos(heading) - target_speed) / v_ref
+    e_lateral =  forward_speed * sin(heading) / v_ref,      v_ref = max(target_speed, V_REF_MIN)
+
+(for a puller, heading ~ pi and forward_speed ~ -v, so ``e_along`` is the same). The two
+memory fields are their integrals, in seconds, with two standard anti-windup measures: a
+sample counts only while both errors are inside ``band`` (start-up and turns, where the
+core does not move with the payload, are skipped), and the integral leaks with time
+constant ``time_constant_s`` and is clipped to ``+-limit``.
+
+``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
+and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in
+training and evaluation. A model records its ``MemorySpec`` in its policy kwargs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from transport_env.errors import ConfigError
+from transport_env.observation import OBS_INDEX
+
+MEMORY_FIELDS = ("along_error_integral", "lateral_error_integral")
+"""Names of the fields appended after ``OBS_FIELDS``, in order."""
+
+V_REF_MIN = 0.05
+"""m/s: the errors are relative to the target speed, but not to one near zero."""
+
+
+@dataclass(frozen=True)
+class MemorySpec:
+    """How the velocity-error integrals are formed (module docstring).
+
+    Attributes:
+        time_constant_s: leak time constant, s; long against the ~3 s settling time so
+            that the integral holds a bias rather than tracking the present.
+        band: relative error beyond which a sample is not integrated (0.1: 10% of the
+            target speed, or 5.7 deg of direction).
+        limit: clip of each integral, s.
+        control_dt: integration step, s (the env's control period).
+    """
+
+    time_constant_s: float = 20.0
+    band: float = 0.1
+    limit: float = 2.0
+    control_dt: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("time_constant_s", "band", "limit", "control_dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"memory.{name} must be a number > 0, got {value!r}")
+
+    def to_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MemorySpec:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown memory key(s) {unknown}; allowed keys: {sorted(known)}")
+        return cls(**data)
+
+
+class VelocityErrorMemory:
+    """The integrals of ``n`` robots; ``augment`` advances them by one control step."""
+
+    def __init__(self, spec: MemorySpec, n: int):
+        self.spec = spec
+        self.state = np.zeros((n, len(MEMORY_FIELDS)))
+        self._decay = math.exp(-spec.control_dt / spec.time_constant_s)
+
+    def reset(self, n: int | None = None) -> None:
+        """Zero every integral (and resize to ``n`` robots if given)."""
+        self.state = np.zeros((self.state.shape[0] if n is None else n, len(MEMORY_FIELDS)))
+
+    def errors(self, obs: np.ndarray) -> np.ndarray:
+        """(n, 2) relative velocity errors (along, lateral) from (n, 7) observations."""
+        obs = np.asarray(obs, dtype=float)
+        c, s = obs[:, OBS_INDEX["cos_heading"]], obs[:, OBS_INDEX["sin_heading"]]
+        speed, target = obs[:, OBS_INDEX["forward_speed"]], obs[:, OBS_INDEX["target_speed"]]
+        v_ref = np.maximum(target, V_REF_MIN)
+        return np.stack([(speed * c - target) / v_ref, speed * s / v_ref], axis=1)
+
+    def augment(self, obs: np.ndarray) -> np.ndarray:
+        """Integrate this step's errors and return ``obs`` with the integrals appended,
+        float32, shape (n, 7 + 2)."""
+        e = self.errors(obs)
+        inside = np.all(np.abs(e) < self.spec.band, axis=1, keepdims=True)
+        self.state = self._decay * self.state + np.where(inside, e * self.spec.control_dt, 0.0)
+        np.clip(self.state, -self.spec.limit, self.spec.limit, out=self.state)
+        return np.concatenate([np.asarray(obs, dtype=np.float32), self.state.astype(np.float32)], axis=1)

@@ -1,0 +1,164 @@
+"""Agent-side memory (``agents.memory``): the integrals, the vec env with memory, the warm
+start of a memoryless model, and the same features in training and in ``PPOPolicy``."""
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
+
+from agents.env_copies import ConfigSource, EnvCopy  # noqa: E402
+from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory  # noqa: E402
+from agents.ppo_policy import PPOPolicy, load_model  # noqa: E402
+from agents.train import TrainConfig, make_model, make_vec_env, train, warm_start  # noqa: E402
+from agents.vec_env import TransportVecEnv  # noqa: E402
+from transport_env.env import TransportEnv  # noqa: E402
+from transport_env.errors import ConfigError  # noqa: E402
+from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402
+
+SPEC = MemorySpec()
+WIDTH = len(OBS_FIELDS) + len(MEMORY_FIELDS)
+
+
+def _obs(heading: float, speed: float, target: float = 0.2) -> np.ndarray:
+    o = np.zeros(len(OBS_FIELDS), dtype=np.float32)
+    o[OBS_INDEX["cos_heading"]], o[OBS_INDEX["sin_heading"]] = math.cos(heading), math.sin(heading)
+    o[OBS_INDEX["forward_speed"]], o[OBS_INDEX["target_speed"]] = speed, target
+    return o
+
+
+def test_errors_are_the_payload_velocity_error_for_pushers_and_pullers():
+    memory = VelocityErrorMemory(SPEC, 3)
+    obs = np.stack([_obs(0.0, 0.21), _obs(math.pi, -0.21), _obs(math.radians(2.0), 0.2)])
+    e = memory.errors(obs)
+    np.testing.assert_allclose(e[0], [0.05, 0.0], atol=1e-6)  # 5% fast
+    np.testing.assert_allclose(e[1], [0.05, 0.0], atol=1e-6)  # a puller, backing at 0.21
+    np.testing.assert_allclose(e[2], [math.cos(math.radians(2.0)) - 1.0, math.sin(math.radians(2.0))],
+                               atol=1e-6)
+
+
+def test_integrals_leak_skip_large_errors_and_clip():
+    memory = VelocityErrorMemory(SPEC, 2)
+    biased, starting = _obs(0.0, 0.202), _obs(0.0, 0.0)  # 1% fast; at rest (100% slow)
+    steps = 1000  # 10 s
+    for _ in range(steps):
+        out = memory.augment(np.stack([biased, starting]))
+    assert out.shape == (2, WIDTH) and out.dtype == np.float32
+    decay = math.exp(-SPEC.control_dt / SPEC.time_constant_s)
+    expected = 0.01 * SPEC.control_dt * (1 - decay**steps) / (1 - decay)  # a leaky sum
+    assert out[0, len(OBS_FIELDS)] == pytest.approx(expected, rel=1e-4)
+    assert expected < 0.01 * steps * SPEC.control_dt  # it leaks
+    np.testing.assert_array_equal(out[1, len(OBS_FIELDS):], 0.0)  # outside the band: skipped
+    np.testing.assert_array_equal(out[:, : len(OBS_FIELDS)], np.stack([biased, starting]))
+    tight = VelocityErrorMemory(MemorySpec(limit=0.05), 1)
+    for _ in range(steps):
+        out = tight.augment(biased[None])
+    assert out[0, len(OBS_FIELDS)] == pytest.approx(0.05)
+    memory.reset()
+    np.testing.assert_array_equal(memory.state, 0.0)
+
+
+def test_memory_spec_is_validated():
+    with pytest.raises(ConfigError, match="memory.time_constant_s"):
+        MemorySpec(time_constant_s=0.0)
+    with pytest.raises(ConfigError, match="unknown memory key"):
+        MemorySpec.from_dict({"tau": 1.0})
+
+
+def test_vec_env_with_memory_pads_resets_and_ends_like_without(small_disk, tmp_path):
+    import json
+
+    path = tmp_path / "n3.json"
+    path.write_text(json.dumps(small_disk(3, layout="even")))
+    source = ConfigSource(str(path), n_range=(2, 4), duration_s=0.3)
+    plain = TransportVecEnv(source, n_copies=1, seed=0)
+    wide = MemorySpec(band=100.0, limit=100.0)  # random actions leave the default band
+    with_memory = TransportVecEnv(source, n_copies=1, seed=0, memory=wide)
+    assert with_memory.observation_space.shape == (WIDTH,)
+    np.testing.assert_array_equal(with_memory.observation_space.high[len(OBS_FIELDS):], wide.limit)
+    a, b = plain.reset(), with_memory.reset()
+    np.testing.assert_array_equal(b[:, : len(OBS_FIELDS)], a)  # the env's fields are untouched
+    def first_step(obs):  # a fresh episode's memory holds its first sample only
+        return VelocityErrorMemory(wide, 3).errors(obs[:3]) * wide.control_dt
+
+    np.testing.assert_allclose(b[:3, len(OBS_FIELDS):], first_step(a), rtol=1e-6)
+    rng = np.random.default_rng(0)
+    for _ in range(30):  # 30 control steps: one episode end at the last
+        actions = rng.uniform(-0.3, 0.3, (4, 3)).astype(np.float32)
+        a, _, da, ia = plain.step(actions)
+        b, _, db, ib = with_memory.step(actions)
+        np.testing.assert_array_equal(b[:, : len(OBS_FIELDS)], a)
+        np.testing.assert_array_equal(db, da)
+        np.testing.assert_array_equal(b[3], 0.0)  # the padded slot stays all zero
+        assert ib[3]["terminal_observation"].shape == (WIDTH,)
+    assert da[:3].all()  # the episode ended on the last step
+    terminal = ib[0]["terminal_observation"]
+    assert terminal.shape == (WIDTH,) and np.abs(terminal[len(OBS_FIELDS):]).min() > 0.0
+    np.testing.assert_allclose(b[:3, len(OBS_FIELDS):], first_step(a), rtol=1e-6)  # the next one too
+    plain.close()
+    with_memory.close()
+
+
+def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
+    import torch as th
+
+    cfg = TrainConfig().smoke().replace(memory=True, workers=0)
+    venv = make_vec_env(cfg, 0)
+    try:
+        model = make_model(cfg, venv, tb_dir=tmp_path)
+        old = load_model("agents/models/ppo_r2.zip")
+        widened = warm_start(model, "agents/models/ppo_r2.zip")
+        assert widened == ["mlp_extractor.policy_net.0.weight", "mlp_extractor.value_net.0.weight"]
+        rng = np.random.default_rng(0)
+        obs = rng.normal(size=(32, len(OBS_FIELDS))).astype(np.float32)
+        extra = rng.normal(size=(32, len(MEMORY_FIELDS))).astype(np.float32)
+        wide = np.concatenate([obs, extra], axis=1)
+        np.testing.assert_array_equal(model.predict(wide, deterministic=True)[0],
+                                      old.predict(obs, deterministic=True)[0])
+        with th.no_grad():
+            np.testing.assert_array_equal(model.policy.predict_values(th.as_tensor(wide)).numpy(),
+                                          old.policy.predict_values(th.as_tensor(obs)).numpy())
+        smaller = cfg.replace(memory=False, net_arch=(32, 32))
+        plain = make_model(smaller, make_vec_env(smaller, 0), tb_dir=tmp_path)
+        with pytest.raises(ConfigError, match="init_from"):
+            warm_start(plain, "agents/models/ppo_r2.zip")
+    finally:
+        venv.close()
+
+
+def test_ppo_policy_builds_the_memory_as_training_does(tmp_path, small_disk):
+    """A memory model's PPOPolicy feeds its network what the training env copy would."""
+    out = tmp_path / "run"
+    train(TrainConfig().smoke().replace(memory=True, out_dir=str(out), workers=0, progress_bar=False,
+                                        eval_episodes=1))
+    policy = PPOPolicy.for_env(TransportEnv(**small_disk(3)), str(out / "model.zip"))
+    assert policy.memory_spec == SPEC
+    # A barely trained policy's errors leave the default band; a wide band makes the
+    # integrals move, on both sides alike.
+    wide = MemorySpec(band=100.0, limit=100.0)
+    policy.memory_spec = wide
+    seen = []
+    network = policy.model.predict
+
+    def spy(batch, deterministic):
+        seen.append(np.array(batch))
+        return network(batch, deterministic=deterministic)
+
+    policy.model.predict = spy
+    import json
+
+    path = tmp_path / "n3.json"
+    path.write_text(json.dumps(small_disk(3, layout="even", duration_s=1.0)))
+    copy = EnvCopy(ConfigSource(str(path), n_range=(3, 3), duration_s=1.0), copy_seed=5, memory=wide)
+    obs = copy.reset()
+    policy.reset(0)
+    env = copy.env
+    for _ in range(60):
+        agents_obs = dict(zip(env.agents, obs[:, : len(OBS_FIELDS)], strict=True))
+        actions = policy.act(agents_obs)
+        np.testing.assert_allclose(seen[-1], obs, rtol=0, atol=1e-7)
+        obs, _, done, _ = copy.step(np.stack([actions[a] for a in env.possible_agents]))
+        assert not done
+    assert np.abs(seen[-1][:, len(OBS_FIELDS):]).min() > 0.0
