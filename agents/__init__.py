@@ -4,6 +4,8 @@
                     (no torch, no SB3: what runs in the workers)
     vec_env.py      TransportVecEnv, the SB3 VecEnv over the copies (padding, seeding,
                     workers); ScaledReward
+    memory.py       agent-side memory: integrals of a robot's own velocity error,
+                    appended to its observation (used in training and in PPOPolicy)
     networks.py     the fixed observation scaling in front of the MLPs
     callbacks.py    reward-term logging, evaluation against the reference, time accounting
     train.py        TrainConfig and train(): ``transport train``

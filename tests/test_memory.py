@@ -2,6 +2,7 @@
 start of a memoryless model, and the same features in training and in ``PPOPolicy``."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402
 
 SPEC = MemorySpec()
+PPO_R2 = str(Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r2.zip")
 WIDTH = len(OBS_FIELDS) + len(MEMORY_FIELDS)
 
 
@@ -108,8 +110,8 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
     venv = make_vec_env(cfg, 0)
     try:
         model = make_model(cfg, venv, tb_dir=tmp_path)
-        old = load_model("agents/models/ppo_r2.zip")
-        widened = warm_start(model, "agents/models/ppo_r2.zip")
+        old = load_model(PPO_R2)
+        widened = warm_start(model, PPO_R2)
         assert widened == ["mlp_extractor.policy_net.0.weight", "mlp_extractor.value_net.0.weight"]
         rng = np.random.default_rng(0)
         obs = rng.normal(size=(32, len(OBS_FIELDS))).astype(np.float32)
@@ -123,7 +125,7 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
         smaller = cfg.replace(memory=False, net_arch=(32, 32))
         plain = make_model(smaller, make_vec_env(smaller, 0), tb_dir=tmp_path)
         with pytest.raises(ConfigError, match="init_from"):
-            warm_start(plain, "agents/models/ppo_r2.zip")
+            warm_start(plain, PPO_R2)
     finally:
         venv.close()
 

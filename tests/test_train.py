@@ -154,13 +154,14 @@ def test_train_config_validates_and_round_trips(tmp_path):
 
 
 def test_the_shipped_model_runs_out_of_the_box():
-    """`--policies adaptive,ppo:agents/models/ppo_r2.zip` must work from a clone."""
+    """`--policies adaptive,ppo:agents/models/ppo_r3.zip` must work from a clone (a model
+    with memory: PPOPolicy builds its extra inputs)."""
     from pathlib import Path
 
     from transport_env.config import TransportConfig
     from transport_env.policies import load_policy
 
-    shipped = Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r2.zip"
+    shipped = Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r3.zip"
     config = TransportConfig(n_robots=12, payload_mass=2.4, layout="random", duration_s=1.0)
     result = run_episode(load_policy(f"ppo:{shipped}"), config, seed=0)
     assert result.trajectory.termination_reason is None  # no tip-over, drop or blow-up

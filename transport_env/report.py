@@ -123,9 +123,10 @@ def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path
         ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=p)
     ax.set_xticks(x, suites, rotation=30, ha="right")
     ax.set_ylabel("episodes converged")
-    ax.set_ylim(0, 1.05)
+    ax.set_ylim(0, 1.3)  # headroom for the legend above the bars
+    ax.set_yticks(np.linspace(0, 1, 6))
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", ncol=min(len(policies), 3))
     ax.set_title("Success rate by suite (same seeds for every policy)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
