@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_fields
 from transport_env.observation import OBS_INDEX
 
 MEMORY_FIELDS = ("along_error_integral", "lateral_error_integral")
@@ -73,10 +73,7 @@ class MemorySpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MemorySpec:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown memory key(s) {unknown}; allowed keys: {sorted(known)}")
+        check_fields("memory", data, cls)
         return cls(**data)
 
 

@@ -42,7 +42,7 @@ from agents.memory import MemorySpec
 from agents.networks import ScaledObservation
 from agents.vec_env import ScaledReward, TransportVecEnv
 from transport_env.config import TransportConfig
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_fields
 from transport_env.scenarios import get_scenario
 
 
@@ -196,10 +196,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown TrainConfig key(s) {unknown}; allowed keys: {sorted(known)}")
+        check_fields("TrainConfig", data, cls)
         return cls(**data)
 
     @classmethod

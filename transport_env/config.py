@@ -16,6 +16,7 @@ from typing import Any
 from transport_env.errors import (
     ConfigError,
     check_choice,
+    check_fields,
     check_finite,
     check_int_range,
     check_positive,
@@ -341,10 +342,7 @@ class TransportConfig:
         """Build from a plain dict (a parsed scenario file); unknown keys are an error."""
         if not isinstance(data, dict):
             raise ConfigError(f"a scenario must be a JSON object, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(f"unknown config key(s) {unknown}; allowed keys: {sorted(known)}")
+        check_fields("config", data, cls)
         kwargs = dict(data)
         if isinstance(kwargs.get("robot"), dict):
             kwargs["robot"] = _nested(RobotSpec, kwargs["robot"], "robot")
@@ -396,10 +394,7 @@ def _coerce(cls: type, value: Any, prefix: str) -> Any:
 
 
 def _nested(cls: type, data: dict[str, Any], prefix: str) -> Any:
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown {prefix} key(s) {unknown}; allowed keys: {sorted(known)}")
+    check_fields(prefix, data, cls)
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 
@@ -50,3 +51,12 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise ConfigError(f"{name} must be one of {list(choices)}, got {value!r}")
     return str(value)
+
+
+def check_fields(what: str, data: dict, cls: type) -> None:
+    """Refuse keys of ``data`` that are not fields of the dataclass ``cls``, naming them
+    and the allowed ones (``what``: how the message names the object, e.g. "config")."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"unknown {what} key(s) {unknown}; allowed keys: {sorted(known)}")
