@@ -78,7 +78,9 @@ class TransportEnv(ParallelEnv):
     ## Description
     Each robot point-grasps the payload's boundary with the tip of its arm (a MuJoCo
     ``connect`` constraint: a ball joint). The wheels roll on the floor through friction
-    contacts; four passive frictionless casters keep the core level. The payload is a
+    contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
+    rolling-resistance moment proportional to its contact's normal force, so a carried
+    load is felt as drag); four passive frictionless casters keep the core level. The payload is a
     free body held at grasp height by the robots alone. The team must move the payload
     at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
     communication and no knowledge of the payload or of N. This is the system of
@@ -148,7 +150,8 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version history
-    * v0: initial release.
+    * v0: initial release. (``RobotSpec.wheel_rolling_resistance`` was added within v0;
+      it defaults to 0, which leaves every earlier episode unchanged.)
     """
 
     metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,
