@@ -57,24 +57,18 @@ class TransportPhysics:
         arms = [jid(f"robot_{i}_arm") for i in robots]
         self.arm_qpos = np.array([m.jnt_qposadr[j] for j in arms])
         self.arm_dof = np.array([m.jnt_dofadr[j] for j in arms])
-        self.wheel_dof = np.array(
-            [[m.jnt_dofadr[jid(f"robot_{i}_wheel_{s}")] for s in ("right", "left")] for i in robots]
-        )
-        self.wheel_qpos = np.array(
-            [[m.jnt_qposadr[jid(f"robot_{i}_wheel_{s}")] for s in ("right", "left")] for i in robots]
-        )
-        wheel_joints = np.array(
-            [[jid(f"robot_{i}_wheel_{s}") for s in ("right", "left")] for i in robots]
-        )
-        self.wheel_joint = wheel_joints
-        self.wheel_body = np.array(
-            [[bid(f"robot_{i}_wheel_{s}") for s in ("right", "left")] for i in robots]
-        )
-        wheel_of_geom = np.full(m.ngeom, -1)
-        for k, name in enumerate(f"robot_{i}_wheel_{s}" for i in robots for s in ("right", "left")):
-            wheel_of_geom[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = k
-        self._wheel_of_geom = wheel_of_geom
+        wheel_names = [[f"robot_{i}_wheel_{s}" for s in ("right", "left")] for i in robots]
+        # The wheel body, its hinge and its collision geom share one name.
+        self.wheel_joint = np.array([[jid(name) for name in pair] for pair in wheel_names])
+        self.wheel_dof = m.jnt_dofadr[self.wheel_joint]
+        self.wheel_qpos = m.jnt_qposadr[self.wheel_joint]
+        self.wheel_body = m.jnt_bodyid[self.wheel_joint]
+        self._wheel_of_geom = np.full(m.ngeom, -1)
+        for k, name in enumerate(name for pair in wheel_names for name in pair):
+            self._wheel_of_geom[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = k
         self.rolling_resistance = float(config.robot.wheel_rolling_resistance)
+        # C_rr * r: the moment per newton of wheel load.
+        self._rolling_arm = self.rolling_resistance * config.robot.wheel_radius
         self._contact_force = np.zeros(6)
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
@@ -163,7 +157,7 @@ class TransportPhysics:
         r = self.config.robot.wheel_radius
         load = self.wheel_normal_forces().ravel()
         rate = d.qvel[self.wheel_dof].ravel()
-        moment = -self.rolling_resistance * r * load * np.tanh(rate * r / ROLLING_RESISTANCE_SPEED)
+        moment = -self._rolling_arm * load * np.tanh(rate * r / ROLLING_RESISTANCE_SPEED)
         axes = d.xaxis[self.wheel_joint.ravel()]
         d.xfrc_applied[self.wheel_body.ravel(), 3:] = moment[:, None] * axes
 
@@ -171,11 +165,12 @@ class TransportPhysics:
         """(N, 2) normal force of the floor on each drive wheel (right, left), N."""
         d = self.data
         loads = np.zeros(2 * self.n)
-        for k in range(d.ncon):
-            wheel = max(self._wheel_of_geom[d.contact.geom1[k]], self._wheel_of_geom[d.contact.geom2[k]])
-            if wheel >= 0:
-                mujoco.mj_contactForce(self.model, d, k, self._contact_force)
-                loads[wheel] += self._contact_force[0]
+        # Picked out in numpy first: this runs every physics step, and most contacts
+        # are casters'.
+        wheel = np.maximum(self._wheel_of_geom[d.contact.geom1], self._wheel_of_geom[d.contact.geom2])
+        for k in np.flatnonzero(wheel >= 0):
+            mujoco.mj_contactForce(self.model, d, int(k), self._contact_force)
+            loads[wheel[k]] += self._contact_force[0]
         return loads.reshape(self.n, 2)
 
     # ------------------------------------------------------------------ robots
