@@ -26,9 +26,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 
-from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory
+from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
 from transport_env.config import MAX_ROBOTS, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
@@ -241,9 +240,8 @@ class EnvCopy:
             return
         if self.env is not None:
             self.env.close()
-        if self.memory_spec is not None and self.memory_spec.control_dt != config.control_dt:
-            raise ConfigError(f"memory.control_dt={self.memory_spec.control_dt} must equal the "
-                              f"episode's control_dt={config.control_dt}")
+        if self.memory_spec is not None:
+            self.memory_spec.check_control_dt(config.control_dt)
         self.env = TransportEnv(config)
         self.config = config
         self.builds += 1
@@ -335,15 +333,6 @@ def dispatch(group: CopyGroup, cmd: str, data: Any) -> Any:
     if cmd in ("spaces", "stats"):
         return getattr(group, cmd)()
     raise ValueError(f"unknown command {cmd!r}")
-
-
-def memory_space(space: spaces.Box, memory: MemorySpec | None) -> spaces.Box:
-    """The env's observation Box, extended by the memory fields' bounds (+-limit)."""
-    if memory is None:
-        return space
-    bound = np.full(len(MEMORY_FIELDS), memory.limit, dtype=np.float32)
-    return spaces.Box(np.concatenate([space.low, -bound]), np.concatenate([space.high, bound]),
-                      dtype=np.float32)
 
 
 def worker(remote, parent_remote, source: ConfigSource, copy_seeds: list[int],

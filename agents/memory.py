@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from transport_env.errors import ConfigError, check_fields
 from transport_env.observation import OBS_INDEX
@@ -68,6 +69,13 @@ class MemorySpec:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"memory.{name} must be a number > 0, got {value!r}")
 
+    def check_control_dt(self, control_dt: float) -> None:
+        """The integrals are sums of samples ``control_dt`` apart: refuse an env that
+        steps at another period than the one this spec integrates at."""
+        if self.control_dt != control_dt:
+            raise ConfigError(f"memory.control_dt={self.control_dt} must equal the env's "
+                              f"control_dt={control_dt}")
+
     def to_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
@@ -75,6 +83,15 @@ class MemorySpec:
     def from_dict(cls, data: dict[str, Any]) -> MemorySpec:
         check_fields("memory", data, cls)
         return cls(**data)
+
+
+def memory_space(space: spaces.Box, memory: MemorySpec | None) -> spaces.Box:
+    """The env's observation Box, extended by the memory fields' bounds (+-limit)."""
+    if memory is None:
+        return space
+    bound = np.full(len(MEMORY_FIELDS), memory.limit, dtype=np.float32)
+    return spaces.Box(np.concatenate([space.low, -bound]), np.concatenate([space.high, bound]),
+                      dtype=np.float32)
 
 
 class VelocityErrorMemory:

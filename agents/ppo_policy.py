@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3 import PPO
 
-from agents.env_copies import memory_space
-from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory
+from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
@@ -62,9 +61,8 @@ class PPOPolicy:
         if model.observation_space.shape != expected:
             raise ConfigError(f"ppo model {path!r} takes observations of shape "
                               f"{model.observation_space.shape}, the env gives {expected}")
-        if policy.memory_spec is not None and policy.memory_spec.control_dt != env.config.control_dt:
-            raise ConfigError(f"ppo model {path!r} integrates its memory at control_dt="
-                              f"{policy.memory_spec.control_dt}, the env steps at {env.config.control_dt}")
+        if policy.memory_spec is not None:
+            policy.memory_spec.check_control_dt(env.config.control_dt)
         return policy
 
     def reset(self, seed: int | None = None) -> None:

@@ -67,6 +67,8 @@ def test_memory_spec_is_validated():
         MemorySpec(time_constant_s=0.0)
     with pytest.raises(ConfigError, match="unknown memory key"):
         MemorySpec.from_dict({"tau": 1.0})
+    with pytest.raises(ConfigError, match="memory.control_dt=0.01 must equal the env's control_dt=0.005"):
+        SPEC.check_control_dt(0.005)
 
 
 def test_vec_env_with_memory_pads_resets_and_ends_like_without(small_disk, tmp_path):
