@@ -9,7 +9,9 @@ from transport_env.task import REWARD_TERMS
 
 
 def test_reward_terms_sum_to_the_reward():
-    env = transport_env.parallel_env(n_robots=4, payload_mass=1.0)
+    # action_rate is off by default; switched on so that every term is exercised.
+    env = transport_env.parallel_env(n_robots=4, payload_mass=1.0,
+                                     reward=transport_env.RewardWeights(action_rate=0.5))
     env.reset(seed=0)
     rng = np.random.default_rng(1)
     nonzero = dict.fromkeys(REWARD_TERMS, False)
@@ -46,6 +48,28 @@ def test_tracking_terms_peak_at_the_target_velocity():
     assert math.isclose(sideways["yaw_rate"], -w.yaw_rate * 0.09)
     assert math.isclose(sideways["effort"], -w.effort)
     assert math.isclose(sideways["arm_limit"], -w.arm_limit)
+
+
+def test_action_rate_prices_the_change_of_the_clipped_actions_from_the_last_step():
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5,
+                                     reward=transport_env.RewardWeights(action_rate=2.0))
+    rng = np.random.default_rng(3)
+    for seed in (0, 1):  # the second reset must forget the first episode's last action
+        env.reset(seed=seed)
+        previous = None
+        for _ in range(5):
+            raw = rng.uniform(-1.5, 1.5, (2, 3))  # partly out of range: the env clips
+            _, _, _, _, info = env.step({a: raw[i] for i, a in enumerate(env.agents)})
+            clipped = np.clip(raw, -1.0, 1.0)
+            expected = 0.0 if previous is None else -2.0 * np.mean((clipped - previous) ** 2)
+            assert math.isclose(info["robot_0"]["reward_terms"]["action_rate"], expected,
+                                rel_tol=1e-12, abs_tol=0.0)
+            previous = clipped
+    default = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
+    default.reset(seed=0)
+    for _ in range(3):
+        _, _, _, _, info = default.step({a: rng.uniform(-1, 1, 3) for a in default.agents})
+        assert info["robot_0"]["reward_terms"]["action_rate"] == 0.0  # v0's reward is unchanged
 
 
 def test_state_holds_the_global_quantities():

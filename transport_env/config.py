@@ -120,6 +120,8 @@ class RewardWeights:
         direction: weight of the payload direction-tracking term.
         yaw_rate: weight of the payload yaw-rate penalty.
         effort: weight of the mean squared normalised action penalty.
+        action_rate: weight of the penalty on the mean squared change of the normalised
+            actions from one control step to the next (0: off, the v0 default).
         arm_limit: weight of the penalty for arms near their joint limit.
         speed_scale: speed error, as a fraction of the target speed, at which the
             tracking terms have fallen to exp(-1).
@@ -131,12 +133,13 @@ class RewardWeights:
     direction: float = 1.0
     yaw_rate: float = 1.0
     effort: float = 0.05
+    action_rate: float = 0.0
     arm_limit: float = 0.5
     speed_scale: float = 0.25
     arm_margin: float = 0.8
 
     def __post_init__(self) -> None:
-        for name in ("speed", "direction", "yaw_rate", "effort", "arm_limit"):
+        for name in ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit"):
             check_range(f"reward.{name}", getattr(self, name), 0.0, math.inf)
         check_positive("reward.speed_scale", self.speed_scale)
         check_range("reward.arm_margin", self.arm_margin, 0.0, 0.99)

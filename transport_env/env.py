@@ -115,13 +115,14 @@ class TransportEnv(ParallelEnv):
     zero torque.
 
     ## Reward (shared team reward, the same for every agent)
-    ``reward = speed + direction + yaw_rate + effort + arm_limit``; the terms are
+    ``reward = speed + direction + yaw_rate + effort + action_rate + arm_limit``; the terms are
     returned in ``infos[agent]["reward_terms"]`` and their weights live in
     ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
     speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
     along-track and cross-track velocity error, each at most its weight; the direction
     term is weighted by progress along the target, so standing still earns nothing), a payload
-    yaw-rate penalty, an effort penalty, and a penalty on arms near their limit.
+    yaw-rate penalty, an effort penalty, a penalty on the step-to-step change of the
+    actions (weight 0 by default), and a penalty on arms near their limit.
 
     ## Episode end
     Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
@@ -150,8 +151,9 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version history
-    * v0: initial release. (``RobotSpec.wheel_rolling_resistance`` was added within v0;
-      it defaults to 0, which leaves every earlier episode unchanged.)
+    * v0: initial release. (``RobotSpec.wheel_rolling_resistance`` and the
+      ``action_rate`` reward term were added within v0; both default to 0, which leaves
+      every earlier episode and reward unchanged.)
     """
 
     metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,
@@ -193,6 +195,7 @@ class TransportEnv(ParallelEnv):
         self._renderer = None
         self._step_count = 0
         self._last_obs: np.ndarray | None = None
+        self._last_act: np.ndarray | None = None  # for the action-rate reward term
         self.layout: Layout | None = None
 
     # --------------------------------------------------------------- PettingZoo API
@@ -220,6 +223,7 @@ class TransportEnv(ParallelEnv):
             self._set_payload_mass_factor(1.0)
         self.agents = list(self.possible_agents)
         self._step_count = 0
+        self._last_act = None
         self._bad_acc = self.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         obs = self._observe()
         info = {"reward_terms": dict.fromkeys(task.REWARD_TERMS, 0.0), "termination_reason": None}
@@ -257,6 +261,7 @@ class TransportEnv(ParallelEnv):
         else:
             obs = self._observe(proprio)
             terms = self._reward_terms(act, proprio[3])
+        self._last_act = act
         reward = task.sum_terms(terms)
         terminated = reason is not None
         truncated = not terminated and self._step_count >= self._max_steps
@@ -385,7 +390,7 @@ class TransportEnv(ParallelEnv):
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
             motion, self._target_speed, self._gamma, act, arm_angles,
-            self._arm_limit, self.config.reward,
+            self._arm_limit, self.config.reward, previous_actions=self._last_act,
         )
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:

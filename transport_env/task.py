@@ -12,7 +12,7 @@ import numpy as np
 
 from transport_env.config import RewardWeights
 
-REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "arm_limit")
+REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit")
 """Names of the reward terms, in the order they are summed."""
 
 MIN_SPEED_SCALE = 0.05
@@ -48,6 +48,7 @@ def reward_terms(
     arm_angles: np.ndarray,
     arm_limit: float,
     weights: RewardWeights,
+    previous_actions: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The team reward's terms; the reward is their sum, in ``REWARD_TERMS`` order.
 
@@ -59,6 +60,8 @@ def reward_terms(
                      at rest earns nothing here; for v_des < 0.05 the weight is 1)
         yaw_rate  = -w_y * omega_z^2
         effort    = -w_e * mean(a^2)                           (a: clipped actions)
+        action_rate = -w_r * mean((a - a_prev)^2)              (a_prev: last step's a;
+                     0 on an episode's first step, when there is none)
         arm_limit = -w_a * mean(clip((|phi|/phi_max - m) / (1 - m), 0, 1)^2)
     """
     u = target_direction(target_heading)
@@ -70,12 +73,16 @@ def reward_terms(
     # whole direction term: a learner's best first policy would be to hold still.
     progress = 1.0 if target_speed < MIN_SPEED_SCALE else min(max(along / target_speed, 0.0), 1.0)
     margin = weights.arm_margin
+    # Chattering is free under the other terms: a policy can dither its torques at a
+    # few Hz while the payload averages them out. This term prices it (off by default).
+    rate = 0.0 if previous_actions is None else float(np.mean((actions - previous_actions) ** 2))
     excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
         "speed": weights.speed * math.exp(-(((along - target_speed) / sigma) ** 2)),
         "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)) * progress,
         "yaw_rate": -weights.yaw_rate * motion.yaw_rate**2,
         "effort": -weights.effort * float(np.vdot(actions, actions)) / actions.size,
+        "action_rate": -weights.action_rate * rate,
         "arm_limit": -weights.arm_limit * float(np.vdot(excess, excess)) / excess.size,
     }
 
