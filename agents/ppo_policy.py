@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3 import PPO
 
-from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
+from agents.memory import MemorySpec, VelocityErrorMemory, memory_space
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
@@ -50,7 +50,8 @@ class PPOPolicy:
     def __init__(self, model: PPO):
         self.model = model
         self.memory_spec = model_memory(model)
-        self._memory: dict[str, np.ndarray] = {}  # agent -> its integrals
+        self._memory: VelocityErrorMemory | None = None
+        self._memory_agents: list[str] = []  # the agent of each row of _memory.state
 
     @classmethod
     def for_env(cls, env: TransportEnv, path: str) -> PPOPolicy:
@@ -67,7 +68,8 @@ class PPOPolicy:
 
     def reset(self, seed: int | None = None) -> None:
         """Forget the memory (the policy is deterministic)."""
-        self._memory.clear()
+        self._memory = None
+        self._memory_agents = []
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = list(observations)
@@ -80,9 +82,13 @@ class PPOPolicy:
         return {a: actions[i] for i, a in enumerate(agents)}
 
     def _augment(self, agents: list[str], batch: np.ndarray) -> np.ndarray:
-        memory = VelocityErrorMemory(self.memory_spec, len(agents))
-        memory.state = np.stack([self._memory.get(a, np.zeros(len(MEMORY_FIELDS))) for a in agents])
-        out = memory.augment(batch)
-        for i, a in enumerate(agents):
-            self._memory[a] = memory.state[i]
-        return out
+        if agents != self._memory_agents:
+            # A new episode, or agents in another order: carry each agent's integrals over.
+            fresh = VelocityErrorMemory(self.memory_spec, len(agents))
+            if self._memory is not None:
+                row = {a: i for i, a in enumerate(self._memory_agents)}
+                for j, a in enumerate(agents):
+                    if a in row:
+                        fresh.state[j] = self._memory.state[row[a]]
+            self._memory, self._memory_agents = fresh, list(agents)
+        return self._memory.augment(batch)
