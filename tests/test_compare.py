@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 from transport_env.cli import main
 from transport_env.compare import run_comparison
@@ -47,6 +48,8 @@ def test_report_runs_every_suite_and_gathers_the_tables(tmp_path):
     assert "| suite | zero | naive |" in report
     assert "| random-small | 0/1 | 0/1 |" in report and "| " + scenario + " | 0/2 | 0/2 |" in report
     assert "| zero | 1 |" in report and "| zero | 2 |" in report  # a summary table per suite
+    arm_stops = report.split("(`arm_at_stop_fraction`):")[1]
+    assert re.search(r"^\| random-small \| \d+\.\d% \| \d+\.\d% \|$", arm_stops, flags=re.M)
     assert (out / "success.png").stat().st_size > 10_000
     assert len(list(csv.DictReader((out / "short" / "results.csv").open()))) == 4
     assert (out / "random-small" / "summary.md").exists()

@@ -64,6 +64,16 @@ def test_in_band_fraction_separates_settled_from_hovering():
     assert 0.4 < hovering.in_band_fraction < 0.6
 
 
+def test_arm_at_stop_fraction_counts_robot_samples_on_the_stop_in_the_steady_window():
+    traj = _traj(np.full(1000, 0.2), np.full(1000, 30.0))
+    assert episode_metrics(traj, seed=0).arm_at_stop_fraction == 0.0  # arms at 10 deg
+    arms = np.full((1000, 2), math.radians(10.0))
+    arms[750::5, 0] = math.radians(80.5)  # robot 0 on its stop every 5th steady sample
+    arms[:750, 1] = math.radians(-80.9)   # robot 1 on its stop only before the window
+    traj.arm_angles = arms
+    assert episode_metrics(traj, seed=0).arm_at_stop_fraction == pytest.approx(0.5 * 0.2)
+
+
 def test_direction_error_and_lateral_drift():
     traj = _traj(np.full(1000, 0.2), np.full(1000, 33.0))  # 3 deg off, for 10 s at 0.2 m/s
     m = episode_metrics(traj, seed=0)

@@ -23,7 +23,7 @@ from transport_env.scenarios import get_scenario
 CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "speed_error_rel",
               "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
               "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
-              "in_band_fraction", "wall_time_s")
+              "in_band_fraction", "arm_at_stop_fraction", "wall_time_s")
 PLOTTED_METRICS = (
     ("convergence_time_s", "convergence time [s]"),
     ("speed_error_rel", "speed error (rel.)"),

@@ -18,6 +18,10 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     effort: mean over time and robots of the squared normalised action, summed over
         the three motors (0 = idle, 3 = every motor at full torque all the time).
     max_abs_arm_deg: the largest |phi| reached by any robot.
+    arm_at_stop_fraction: the share of robot-samples in the steady window with an arm
+        within ``ARM_LIMIT_MARGIN_DEG`` of its joint limit, i.e. on its stop. A
+        controller that leans its arms on the stops has a rigid link it can push
+        against, but a unilateral one: the arms bounce, and the payload speed with them.
     recovery_time_s: for episodes with events (a mass change, a motor failure, the start
         of a new schedule leg), the longest over events of the time from the event
         until |v| stays within ``SPEED_TOLERANCE`` of v_des and its direction within
@@ -94,6 +98,7 @@ class EpisodeMetrics:
     failure: str | None
     recovery_time_s: float | None = None
     in_band_fraction: float = math.nan
+    arm_at_stop_fraction: float = math.nan
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -172,6 +177,8 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
     force = np.linalg.norm(traj.grasp_forces, axis=-1)
     max_arm = float(np.degrees(np.abs(traj.arm_angles).max()))
     final_arm = float(np.degrees(np.abs(traj.arm_angles[-1]).max()))
+    stop_deg = math.degrees(traj.arm_limit) - ARM_LIMIT_MARGIN_DEG
+    at_stop = np.degrees(np.abs(traj.arm_angles[steady])) >= stop_deg
     if converged:
         failure = None
     elif traj.termination_reason is not None:
@@ -195,4 +202,5 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         failure=failure,
         recovery_time_s=recovery_time(traj),
         in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], gamma))),
+        arm_at_stop_fraction=float(np.mean(at_stop)),
     )

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from transport_env.compare import EpisodeRow, run_comparison, summary_table, write_report
 from transport_env.errors import ConfigError
 from transport_env.scenarios import get_scenario
@@ -92,6 +94,16 @@ def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> 
     return "\n".join(lines) + "\n"
 
 
+def arm_stop_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
+    """Median over episodes of ``arm_at_stop_fraction``, per suite and policy."""
+    lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+    for suite, rows in results.items():
+        cells = [f"{np.median([r.metrics.arm_at_stop_fraction for r in rows if r.policy == p]):.1%}"
+                 for p in policies]
+        lines.append(f"| {suite} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], out: Path,
                    command: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
@@ -100,6 +112,9 @@ def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], ou
         parts.append(f"Regenerate with:\n\n```\n{command}\n```\n")
     parts.append("Episodes converged, per suite (same seeds for every policy):\n")
     parts.append(success_table(results, policies))
+    parts.append("Median share of the steady window (last 25%) that arms spend on their joint "
+                 "stops (`arm_at_stop_fraction`):\n")
+    parts.append(arm_stop_table(results, policies))
     for suite, rows in results.items():
         parts.append(f"## {suite}\n\n{get_scenario(suite).description}\n")
         parts.append(summary_table(rows))
@@ -112,7 +127,6 @@ def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     suites = list(results)
     width = 0.8 / max(len(policies), 1)
