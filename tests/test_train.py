@@ -168,3 +168,15 @@ def test_the_shipped_model_runs_out_of_the_box():
     actions = result.trajectory.actions
     assert actions.shape[1:] == (12, 3) and np.all(np.abs(actions) <= 1.0)
     assert np.abs(actions).max() > 0.1  # it drives, at an N it was never trained on
+
+
+def test_every_shipped_recipe_is_a_valid_train_config():
+    """A recipe that no longer parses (a renamed field, a value out of range) is found
+    here, not an hour into someone's re-run; and each writes under the git-ignored runs/."""
+    from pathlib import Path
+
+    recipes = sorted((Path(__file__).resolve().parents[1] / "agents" / "recipes").rglob("*.json"))
+    assert len(recipes) >= 10
+    for path in recipes:
+        cfg = TrainConfig.from_json(path)
+        assert Path(cfg.out_dir).parts[0] == "runs", path
