@@ -54,7 +54,10 @@ class PPOPolicy:
         self._memory_agents: list[str] = []  # the agent of each row of _memory.state
 
     @classmethod
-    def for_env(cls, env: TransportEnv, path: str) -> PPOPolicy:
+    def for_env(cls, env: TransportEnv, path: str | None = None) -> PPOPolicy:
+        if path is None:
+            raise ConfigError("the ppo policy needs a model file: ppo:PATH, e.g. "
+                              "ppo:agents/models/ppo_r3.zip")
         model = load_model(path)
         policy = cls(model)
         agent = env.possible_agents[0]

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -400,6 +401,8 @@ def run_from_cli(args) -> int:
     cfg = cfg.replace(**{k: v for k, v in overrides.items() if v is not None})
     if args.smoke:
         cfg = cfg.smoke()
+        if args.out is None:  # a second smoke run must not find the first one's checkpoints
+            cfg = cfg.replace(out_dir=tempfile.mkdtemp(prefix="transport-smoke-"))
     result = train(cfg, resume=args.resume)
     print(f"wrote {result.model_path} at {result.num_timesteps} timesteps")
     return 0

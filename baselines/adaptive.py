@@ -103,6 +103,7 @@ import numpy as np
 
 from baselines.dynamics import RobotParams, make_parameterisation, motor_torques
 from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
+from transport_env.errors import ConfigError
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
 
@@ -228,7 +229,7 @@ class AdaptiveController:
         """
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
-                raise ValueError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
+                raise ConfigError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
             gains = GAIN_PRESETS[gains]
         changes = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIN_FIELDS}
         gains = gains or DEFAULT_GAINS
@@ -430,5 +431,6 @@ class CalibratedFixedController(AdaptiveController):
         try:
             seconds = CALIBRATION_S if adapt_until_s is None else float(adapt_until_s)
         except ValueError:
-            raise ValueError(f"calibrated:SECONDS needs a number of seconds, got {adapt_until_s!r}") from None
+            raise ConfigError(f"calibrated:SECONDS needs a number of seconds, "
+                              f"got {adapt_until_s!r}") from None
         return super().for_env(env, adapt_until_s=seconds, **kwargs)

@@ -46,6 +46,24 @@ def test_unknown_nested_key_is_refused():
         TransportConfig.from_dict({"robot": {"wheels": 3}})
 
 
+def test_keyword_fields_are_checked_like_json_ones():
+    """parallel_env(**fields) takes the nested specs as dicts too, and refuses what
+    from_dict refuses, with the same messages."""
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5, robot={"wheel_rolling_resistance": 0.05},
+                                     reward={"action_rate": 1.0})
+    assert env.config.robot.wheel_rolling_resistance == 0.05 and env.config.reward.action_rate == 1.0
+    assert env.config.robot == transport_env.RobotSpec(wheel_rolling_resistance=0.05)
+    for fields, match in (
+        ({"payload_colour": "red"}, r"unknown config key\(s\) \['payload_colour'\]"),
+        ({"robot": {"wheels": 3}}, r"unknown robot key\(s\) \['wheels'\]"),
+        ({"robot": 3}, r"robot must be an object with keys \['wheel_radius'"),
+        ({"schedule": [{"start_s": 0.0}]},
+         r"schedule\[\] is missing the key\(s\) \['target_speed', 'target_heading_deg'\]"),
+    ):
+        with pytest.raises(ConfigError, match=match):
+            transport_env.parallel_env(**fields)
+
+
 def test_json_round_trip(tmp_path):
     config = TransportConfig(n_robots=5, payload_shape="polygon",
                              payload_size=[[0.5, 0], [0, 0.5], [-0.5, 0], [0, -0.5]],
@@ -65,6 +83,7 @@ def test_config_is_frozen():
     (np.array([np.nan, 0, 0]), "must be finite"),
     (np.array([np.inf, 0, 0]), "must be finite"),
     (np.zeros(2), r"must have shape \(3,\)"),
+    (["fast", 0, 0], r"must be 3 numbers \(right_wheel_torque, left_wheel_torque, arm_torque\)"),
 ])
 def test_bad_actions_are_refused(bad, match):
     env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)

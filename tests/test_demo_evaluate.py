@@ -1,6 +1,9 @@
 """The main job and the single-policy evaluation, end to end through the CLI."""
 
 import json
+import re
+
+import pytest
 
 from transport_env.cli import EVALUATE_FIELDS, main
 
@@ -36,3 +39,24 @@ def test_unknown_policy_and_scenario_are_clear_errors(capsys):
     assert "unknown policy 'nope'" in capsys.readouterr().err
     assert main(["evaluate", "--policy", "zero", "--scenario", "nope"]) == 2
     assert "unknown scenario 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("adaptive:bogus", "unknown gain preset 'bogus'"),
+    ("calibrated:soon", "calibrated:SECONDS needs a number of seconds, got 'soon'"),
+    ("ppo", "the ppo policy needs a model file: ppo:PATH"),
+    ("ppo:no/such/model.zip", "ppo: no model file at 'no/such/model.zip'"),
+])
+def test_a_bad_policy_argument_is_a_configuration_error_not_a_traceback(capsys, spec, message):
+    assert main(["evaluate", "--policy", spec, "--scenario", "paper", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("transport: configuration error:") and message in err
+
+
+def test_the_policy_help_names_every_registered_policy_and_gain_preset():
+    from baselines.gains import GAIN_PRESETS
+    from transport_env.cli import POLICY_HELP
+    from transport_env.policies import registered_policies
+
+    named = set(re.findall(r"[\w-]+", POLICY_HELP))
+    assert set(registered_policies()) <= named and set(GAIN_PRESETS) <= named

@@ -180,3 +180,16 @@ def test_every_shipped_recipe_is_a_valid_train_config():
     for path in recipes:
         cfg = TrainConfig.from_json(path)
         assert Path(cfg.out_dir).parts[0] == "runs", path
+
+
+def test_smoke_without_out_can_run_twice(tmp_path, monkeypatch, capsys):
+    """Each --smoke without --out gets its own fresh folder, so the check of an install
+    can be repeated (the default runs/ppo would refuse the second run's checkpoints)."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert main(["train", "--smoke"]) == 0
+    assert main(["train", "--smoke"]) == 0
+    runs = sorted(p for p in tmp_path.iterdir() if p.name.startswith("transport-smoke-"))
+    assert len(runs) == 2 and all((p / "model.zip").is_file() for p in runs)
+    assert capsys.readouterr().out.count(f"wrote {tmp_path}") == 2

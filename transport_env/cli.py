@@ -213,6 +213,11 @@ VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""
 
 
+POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, zero, random; "
+               "adaptive:PRESET with PRESET default|paper|fixed|no-adapt, calibrated:SECONDS, ppo:PATH to a "
+               "model .zip) or module.path:Class")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="transport", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -241,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("evaluate", help="score one policy on a scenario over seeded episodes")
-    p.add_argument("--policy", required=True, help="adaptive, zero, random, ppo:PATH or module:Class")
+    p.add_argument("--policy", required=True, help=POLICY_HELP)
     p.add_argument("--scenario", required=True, help="scenario name or JSON file")
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed, seed+1, ...")
@@ -249,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs")
+    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
+                   "transport evaluate")
     p.add_argument("--suite", required=True, help="scenario or suite name, or JSON file")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -259,7 +265,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs")
+    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
+                   "transport evaluate")
     p.add_argument("--suites", help="SUITE:EPISODES,... (default: the report's suites, "
                    "transport_env.report.REPORT_SUITES)")
     p.add_argument("--seed", type=int, default=0)
@@ -278,7 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, help="env copies")
     p.add_argument("--workers", type=int, help="worker processes (0 = step the envs in-process)")
     p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
-    p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part")
+    p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part "
+                   "(into a new temporary folder unless --out is given)")
     p.set_defaults(func=cmd_train)
     return parser
 

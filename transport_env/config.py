@@ -211,6 +211,9 @@ class TransportConfig:
     reward: RewardWeights = field(default_factory=RewardWeights)
 
     def __post_init__(self) -> None:
+        # The nested specs may come as dicts of their fields (keyword arguments, JSON).
+        object.__setattr__(self, "robot", _coerce(RobotSpec, self.robot, "robot"))
+        object.__setattr__(self, "reward", _coerce(RewardWeights, self.reward, "reward"))
         check_int_range("n_robots", self.n_robots, MIN_ROBOTS, MAX_ROBOTS)
         check_choice("payload_shape", self.payload_shape, PAYLOAD_SHAPES)
         object.__setattr__(self, "payload_size", _normalise_size(self.payload_shape, self.payload_size))
@@ -244,10 +247,6 @@ class TransportConfig:
         self._check_events()
         check_range("tip_angle_deg", self.tip_angle_deg, 1.0, 90.0)
         check_positive("payload_drop_m", self.payload_drop_m)
-        if not isinstance(self.robot, RobotSpec):
-            raise ConfigError("robot must be a RobotSpec")
-        if not isinstance(self.reward, RewardWeights):
-            raise ConfigError("reward must be a RewardWeights")
 
     def _check_events(self) -> None:
         if self.schedule is not None:
@@ -337,6 +336,7 @@ class TransportConfig:
 
     def replace(self, **changes: Any) -> TransportConfig:
         """A copy with some fields changed, validated again."""
+        check_fields("config", changes, TransportConfig)
         return dataclasses.replace(self, **changes)
 
     # JSON round trip.
@@ -347,10 +347,6 @@ class TransportConfig:
             raise ConfigError(f"a scenario must be a JSON object, got {type(data).__name__}")
         check_fields("config", data, cls)
         kwargs = dict(data)
-        if isinstance(kwargs.get("robot"), dict):
-            kwargs["robot"] = _nested(RobotSpec, kwargs["robot"], "robot")
-        if isinstance(kwargs.get("reward"), dict):
-            kwargs["reward"] = _nested(RewardWeights, kwargs["reward"], "reward")
         for key in ("schedule", "motor_failures"):
             if isinstance(kwargs.get(key), list):
                 kwargs[key] = tuple(kwargs[key])

@@ -411,7 +411,11 @@ class TransportEnv(ParallelEnv):
             i = self._agent_index.get(agent)
             if i is None:
                 raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
-            arr = np.asarray(a, dtype=float)
+            try:
+                arr = np.asarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise ActionError(f"action for {agent} must be {n_fields} numbers "
+                                  f"({', '.join(ACTION_FIELDS)}), got {a!r}") from None
             if arr.shape != (n_fields,):
                 raise ActionError(
                     f"action for {agent} must have shape ({n_fields},) "

@@ -54,9 +54,15 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
 
 
 def check_fields(what: str, data: dict, cls: type) -> None:
-    """Refuse keys of ``data`` that are not fields of the dataclass ``cls``, naming them
-    and the allowed ones (``what``: how the message names the object, e.g. "config")."""
-    known = {f.name for f in dataclasses.fields(cls)}
+    """Refuse keys of ``data`` that are not fields of the dataclass ``cls``, and missing
+    keys of fields without a default, naming them and the allowed ones (``what``: how the
+    message names the object, e.g. "config")."""
+    fields = dataclasses.fields(cls)
+    known = {f.name for f in fields}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown {what} key(s) {unknown}; allowed keys: {sorted(known)}")
+    missing = [f.name for f in fields if f.name not in data and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ConfigError(f"{what} is missing the key(s) {missing}")

@@ -51,7 +51,11 @@ def load_policy(spec: str) -> PolicyFactory:
     if name in known:
         target = known[name]
         if hasattr(target, "load") and hasattr(target, "group"):  # an entry point
-            target = target.load()
+            try:
+                target = target.load()
+            except ImportError as exc:
+                raise ConfigError(f"policy {name!r} cannot be imported ({exc}); the ppo policy needs "
+                                  "the train extra: pip install -e '.[train]'") from exc
         return _factory(target, arg or None)
     if arg:  # module.path:Class
         try:
