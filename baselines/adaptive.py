@@ -19,12 +19,12 @@ target direction, ``l`` the arm length, ``v`` the target speed:
    ``q_ddot_r`` is its analytic time derivative using the measured ``theta_dot``,
    ``phi_dot``. ``sigma = +1`` for pushers, ``-1`` for pullers (backward manoeuvre).
 2. Control (eq. 27): ``tau = -K s + Y Theta_hat`` (``+ y0`` for the paper's P = 3
-   parameterisation), motor torques ``tau* = T^T tau`` (DESIGN.md trap 1: the paper's
+   parameterisation), motor torques ``tau* = T^T tau`` (docs/DESIGN.md trap 1: the paper's
    ``T^{-1}`` is dimensionally wrong), normalised by the motor limits, clipped to [-1, 1].
 3. Adaptation (eq. 28): ``Theta_hat += -Gamma Y^T s dt`` (explicit Euler at ``dt``), with
    ``Gamma`` scaled per parameter (``baselines.gains``).
 
-Backward manoeuvre (footnote 1; DESIGN.md trap 4). A robot whose first observed
+Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first observed
 ``|theta| > pi/2`` is a *puller*, the others *pushers*; chosen at the first ``act`` after
 ``reset`` and again whenever the robot sees its target change (``replan``).
 
@@ -41,7 +41,7 @@ Backward manoeuvre (footnote 1; DESIGN.md trap 4). A robot whose first observed
   not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
   transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
   heading change. A puller that starts far from ``pi`` therefore needs a large arm swing
-  and may reach its joint limit, where the manifold is unreachable (DESIGN.md trap 6,
+  and may reach its joint limit, where the manifold is unreachable (docs/DESIGN.md trap 6,
   failure mode "arm at limit").
 * ``backward="literal"``. The footnote read literally: ``v -> -v`` and ``theta -> theta -
   pi`` substituted in eq. (20). The two sign changes cancel, the reference is eq. (20)

@@ -11,7 +11,7 @@ is given one of two ways:
   ``d(Theta_hat_j / Theta_nominal_j)/dt = -gamma_j * (Theta_nominal_j Y_j) . s``: every
   parameter's *relative* change is driven by the power its own term would do on the
   manifold error, whatever its units and magnitude. Masses near 1 kg and inertias near
-  1e-3 kg m^2 then adapt at comparable relative rates (DESIGN.md trap 5); a single
+  1e-3 kg m^2 then adapt at comparable relative rates (docs/DESIGN.md trap 5); a single
   absolute ``Gamma`` either leaves the inertias frozen or makes them run away.
 """
 
@@ -95,7 +95,7 @@ direction within 1 deg, pushers at 30 deg and pullers at -150 deg within 2 deg):
   dropping the speed ramp 8 of 20.
 
 With these values 37 of the 40 layouts of seeds 0-39 converged, in a median 3.1-3.6 s;
-the 3 failures were arms held at a joint limit (DESIGN.md trap 6)."""
+the 3 failures were arms held at a joint limit (docs/DESIGN.md trap 6)."""
 
 FIXED_GAINS = DEFAULT_GAINS.replace(gamma=0.0, initial_factor=1.0)
 """The default ``K`` with adaptation off and the exact nominal parameters: a fixed,

@@ -3,7 +3,7 @@
 # last with a narrower reward kernel (agents/models/README.md says why). About 80 min on
 # 2 cores. Run from the repository root with the train extra installed.
 #
-# Short route (about 12 min): stage 3 alone, from the shipped first two stages:
+# Short route (about 8 min): stage 3 alone, from the shipped first two stages:
 #   transport train --config agents/recipes/ppo_r2/stage3.json --resume agents/models/ppo_r1.zip
 set -euo pipefail
 here=agents/recipes/ppo_r2
