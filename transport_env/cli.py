@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the paper's scenario under the adaptive controller, with figures")
     p.add_argument("--out", default="transport_demo", help="output folder (default ./transport_demo)")
-    p.add_argument("--policy", default="adaptive", help="policy spec (default adaptive)")
+    p.add_argument("--policy", default="adaptive", help=POLICY_HELP + " (default adaptive)")
     p.add_argument("--scenario", default="paper", help="scenario name or JSON file (default paper)")
     p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     p.add_argument("--duration", type=float, help="override the scenario's duration, s")
