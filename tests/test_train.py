@@ -2,6 +2,7 @@
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -153,15 +154,16 @@ def test_train_config_validates_and_round_trips(tmp_path):
     assert TrainConfig.from_json(path) == cfg
 
 
-def test_the_shipped_model_runs_out_of_the_box():
-    """`--policies adaptive,ppo:agents/models/ppo_r3.zip` must work from a clone (a model
-    with memory: PPOPolicy builds its extra inputs)."""
-    from pathlib import Path
+SHIPPED_MODELS = sorted((Path(__file__).resolve().parents[1] / "agents" / "models").glob("*.zip"))
 
+
+@pytest.mark.parametrize("shipped", SHIPPED_MODELS, ids=[p.stem for p in SHIPPED_MODELS])
+def test_every_shipped_model_runs_out_of_the_box(shipped):
+    """`--policies adaptive,ppo:agents/models/ppo_r4.zip` must work from a clone, for every
+    model shipped (those with memory: PPOPolicy builds their extra inputs)."""
     from transport_env.config import TransportConfig
     from transport_env.policies import load_policy
 
-    shipped = Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r3.zip"
     config = TransportConfig(n_robots=12, payload_mass=2.4, layout="random", duration_s=1.0)
     result = run_episode(load_policy(f"ppo:{shipped}"), config, seed=0)
     assert result.trajectory.termination_reason is None  # no tip-over, drop or blow-up
@@ -173,8 +175,6 @@ def test_the_shipped_model_runs_out_of_the_box():
 def test_every_shipped_recipe_is_a_valid_train_config():
     """A recipe that no longer parses (a renamed field, a value out of range) is found
     here, not an hour into someone's re-run; and each writes under the git-ignored runs/."""
-    from pathlib import Path
-
     recipes = sorted((Path(__file__).resolve().parents[1] / "agents" / "recipes").rglob("*.json"))
     assert len(recipes) >= 10
     for path in recipes:
