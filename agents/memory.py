@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from transport_env.errors import ConfigError, check_fields
+from transport_env.errors import ConfigError, check_fields, check_positive
 from transport_env.observation import OBS_INDEX
 
 MEMORY_FIELDS = ("along_error_integral", "lateral_error_integral")
@@ -65,9 +65,7 @@ class MemorySpec:
 
     def __post_init__(self) -> None:
         for name in ("time_constant_s", "band", "limit", "control_dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"memory.{name} must be a number > 0, got {value!r}")
+            check_positive(f"memory.{name}", getattr(self, name))
 
     def check_control_dt(self, control_dt: float) -> None:
         """The integrals are sums of samples ``control_dt`` apart: refuse an env that
