@@ -8,6 +8,7 @@ rates and ``OUT/success.png``, the same overview as a chart.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,22 +87,23 @@ def converged(rows: list[EpisodeRow], policy: str) -> tuple[int, int]:
     return sum(m.converged for m in ms), len(ms)
 
 
-def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
+def _suite_table(results: dict[str, list[EpisodeRow]], policies: list[str],
+                 cell: Callable[[list[EpisodeRow], str], str]) -> str:
+    """A markdown table, one row per suite, one column per policy: ``cell(rows, policy)``."""
     lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
     for suite, rows in results.items():
-        cells = ["{}/{}".format(*converged(rows, p)) for p in policies]
-        lines.append(f"| {suite} | " + " | ".join(cells) + " |")
+        lines.append(f"| {suite} | " + " | ".join(cell(rows, p) for p in policies) + " |")
     return "\n".join(lines) + "\n"
+
+
+def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
+    return _suite_table(results, policies, lambda rows, p: "{}/{}".format(*converged(rows, p)))
 
 
 def arm_stop_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
     """Median over episodes of ``arm_at_stop_fraction``, per suite and policy."""
-    lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
-    for suite, rows in results.items():
-        cells = [f"{np.median([r.metrics.arm_at_stop_fraction for r in rows if r.policy == p]):.1%}"
-                 for p in policies]
-        lines.append(f"| {suite} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return _suite_table(results, policies, lambda rows, p: (
+        f"{np.median([r.metrics.arm_at_stop_fraction for r in rows if r.policy == p]):.1%}"))
 
 
 def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], out: Path,
