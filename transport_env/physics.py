@@ -67,8 +67,13 @@ class TransportPhysics:
         for k, name in enumerate(name for pair in wheel_names for name in pair):
             self._wheel_of_geom[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = k
         self.rolling_resistance = float(config.robot.wheel_rolling_resistance)
-        # C_rr * r: the moment per newton of wheel load.
+        # C_rr * r: the moment per newton of wheel load. Flat index arrays: this runs every
+        # physics step.
         self._rolling_arm = self.rolling_resistance * config.robot.wheel_radius
+        self._wheel_radius = config.robot.wheel_radius
+        self._wheel_dof_flat = self.wheel_dof.ravel()
+        self._wheel_joint_flat = self.wheel_joint.ravel()
+        self._wheel_body_flat = self.wheel_body.ravel()
         self._contact_force = np.zeros(6)
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
@@ -154,12 +159,10 @@ class TransportPhysics:
         # is (the contact patch's pressure sits ahead of the axle); a joint torque
         # would be an internal brake that also twists the chassis.
         d = self.data
-        r = self.config.robot.wheel_radius
         load = self.wheel_normal_forces().ravel()
-        rate = d.qvel[self.wheel_dof].ravel()
-        moment = -self._rolling_arm * load * np.tanh(rate * r / ROLLING_RESISTANCE_SPEED)
-        axes = d.xaxis[self.wheel_joint.ravel()]
-        d.xfrc_applied[self.wheel_body.ravel(), 3:] = moment[:, None] * axes
+        rate = d.qvel[self._wheel_dof_flat]
+        moment = -self._rolling_arm * load * np.tanh(rate * self._wheel_radius / ROLLING_RESISTANCE_SPEED)
+        d.xfrc_applied[self._wheel_body_flat, 3:] = moment[:, None] * d.xaxis[self._wheel_joint_flat]
 
     def wheel_normal_forces(self) -> np.ndarray:
         """(N, 2) normal force of the floor on each drive wheel (right, left), N."""
