@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 import transport_env
 from transport_env.task import REWARD_TERMS
@@ -84,3 +85,35 @@ def test_state_holds_the_global_quantities():
     z = dict(zip(names, state, strict=True))
     assert math.isclose(z["payload_z"], gs.payload_position[2], rel_tol=1e-6)
     assert math.isclose(sum(z[f"grasp_{i}_fz"] for i in range(3)), 0.9 * 9.81, rel_tol=1e-3)
+
+
+def test_progress_saturation_makes_the_tracking_terms_symmetric_about_the_target_speed():
+    from transport_env.config import RewardWeights
+    from transport_env.errors import ConfigError
+    from transport_env.task import PayloadMotion, reward_terms
+
+    gamma = math.radians(-40)
+    u = np.array([math.cos(gamma), math.sin(gamma)])
+
+    def tracking(weights, speed):
+        terms = reward_terms(PayloadMotion(speed * u, 0.0), 0.2, gamma, np.zeros((3, 3)),
+                             np.zeros(3), 1.4, weights)
+        return terms["speed"] + terms["direction"]
+
+    v0, saturated = RewardWeights(), RewardWeights(progress_saturation=0.5)
+    for e in (0.01, 0.05, 0.2):
+        slow, fast = 0.2 * (1 - e), 0.2 * (1 + e)
+        # v0: running slow costs e more than running fast, which biases learners fast.
+        assert math.isclose(tracking(v0, fast) - tracking(v0, slow), e, rel_tol=1e-9)
+        assert math.isclose(tracking(saturated, fast), tracking(saturated, slow), rel_tol=1e-12)
+    assert math.isclose(tracking(saturated, 0.2), 2.0)
+    # A payload at rest still earns no direction reward; at 40% of v_des it earns 80%.
+    at_rest = reward_terms(PayloadMotion(np.zeros(2), 0.0), 0.2, gamma, np.zeros((3, 3)),
+                           np.zeros(3), 1.4, saturated)
+    assert at_rest["direction"] == 0.0
+    slow = reward_terms(PayloadMotion(0.08 * u, 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3),
+                        1.4, saturated)
+    assert math.isclose(slow["direction"], 0.8)
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match=r"reward.progress_saturation must be"):
+            RewardWeights(progress_saturation=bad)

@@ -127,6 +127,14 @@ class RewardWeights:
             tracking terms have fallen to exp(-1).
         arm_margin: fraction of the arm range beyond which the arm-limit penalty
             starts.
+        progress_saturation: fraction of the target speed at which the direction
+            term's progress weight reaches 1. At 1.0 (the v0 default) the weight still
+            rises as the payload reaches v_des, so the summed tracking terms are
+            asymmetric about v_des: running slow by e loses e (linear), running fast
+            loses only the speed kernel's (e/sigma)^2. Any speed spread then puts a
+            learner's optimum above v_des (PPO's ``ppo_r4``, trained with 1.0,
+            settles 1.27% fast). Below 1 the weight is flat near v_des and the optimum
+            is v_des itself.
     """
 
     speed: float = 1.0
@@ -137,12 +145,14 @@ class RewardWeights:
     arm_limit: float = 0.5
     speed_scale: float = 0.25
     arm_margin: float = 0.8
+    progress_saturation: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit"):
             check_range(f"reward.{name}", getattr(self, name), 0.0, math.inf)
         check_positive("reward.speed_scale", self.speed_scale)
         check_range("reward.arm_margin", self.arm_margin, 0.0, 0.99)
+        check_range("reward.progress_saturation", self.progress_saturation, 0.05, 1.0)
 
 
 @dataclass(frozen=True)

@@ -120,7 +120,8 @@ class TransportEnv(ParallelEnv):
     ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
     speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
     along-track and cross-track velocity error, each at most its weight; the direction
-    term is weighted by progress along the target, so standing still earns nothing), a payload
+    term is weighted by progress along the target, so standing still earns nothing; with
+    ``progress_saturation`` below 1 that weight is flat near v_des, see ``RewardWeights``), a payload
     yaw-rate penalty, an effort penalty, a penalty on the step-to-step change of the
     actions (weight 0 by default), and a penalty on arms near their limit.
 
@@ -151,9 +152,9 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version history
-    * v0: initial release. (``RobotSpec.wheel_rolling_resistance`` and the
-      ``action_rate`` reward term were added within v0; both default to 0, which leaves
-      every earlier episode and reward unchanged.)
+    * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
+      reward term and ``RewardWeights.progress_saturation`` were added within v0; their
+      defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
     metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,

@@ -55,9 +55,10 @@ def reward_terms(
     With u the target direction, v the payload CoM velocity, sigma =
     speed_scale * max(v_des, 0.05):
         speed     =  w_s * exp(-((v.u - v_des) / sigma)^2)
-        direction =  w_d * exp(-((v x u) / sigma)^2) * clip(v.u / v_des, 0, 1)
+        direction =  w_d * exp(-((v x u) / sigma)^2) * clip(v.u / (p * v_des), 0, 1)
                      (lateral velocity, weighted by progress along u, so that a payload
-                     at rest earns nothing here; for v_des < 0.05 the weight is 1)
+                     at rest earns nothing here; p = progress_saturation; for
+                     v_des < 0.05 the weight is 1)
         yaw_rate  = -w_y * omega_z^2
         effort    = -w_e * mean(a^2)                           (a: clipped actions)
         action_rate = -w_r * mean((a - a_prev)^2)              (a_prev: last step's a;
@@ -71,7 +72,8 @@ def reward_terms(
     sigma = weights.speed_scale * max(target_speed, MIN_SPEED_SCALE)
     # Without this weight a payload at rest has zero lateral velocity and collects the
     # whole direction term: a learner's best first policy would be to hold still.
-    progress = 1.0 if target_speed < MIN_SPEED_SCALE else min(max(along / target_speed, 0.0), 1.0)
+    full = weights.progress_saturation * target_speed
+    progress = 1.0 if target_speed < MIN_SPEED_SCALE else min(max(along / full, 0.0), 1.0)
     margin = weights.arm_margin
     # Chattering is free under the other terms: a policy can dither its torques at a
     # few Hz while the payload averages them out. This term prices it (off by default).
