@@ -17,8 +17,12 @@ is the payload's. Its errors, relative to the target speed, are
 (for a puller, heading ~ pi and forward_speed ~ -v, so ``e_along`` is the same). The two
 memory fields are their integrals, in seconds, with two standard anti-windup measures: a
 sample counts only while both errors are inside ``band`` (start-up and turns, where the
-core does not move with the payload, are skipped), and the integral leaks with time
-constant ``time_constant_s`` and is clipped to ``+-limit``.
+core does not move with the payload, are skipped), and the integral is clipped to
+``+-limit``. It may also leak, with time constant ``time_constant_s``; ``None`` makes it
+a pure integral. Only a pure integral gives zero steady error: a policy that settles
+with a leaky integral ``I`` holds the error ``I / time_constant_s``, and ``ppo_r4``
+(20 s) holds 1.27% that way. The same network fed a pure integral settles within
+0.02% (``agents/models/README.md``).
 
 ``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
 and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in
@@ -50,22 +54,24 @@ class MemorySpec:
     """How the velocity-error integrals are formed (module docstring).
 
     Attributes:
-        time_constant_s: leak time constant, s; long against the ~3 s settling time so
-            that the integral holds a bias rather than tracking the present.
+        time_constant_s: leak time constant, s, long against the ~3 s settling time so
+            that the integral holds a bias rather than tracking the present; None: no
+            leak (a pure integral, anti-windup by ``band`` and ``limit`` alone).
         band: relative error beyond which a sample is not integrated (0.1: 10% of the
             target speed, or 5.7 deg of direction).
         limit: clip of each integral, s.
         control_dt: integration step, s (the env's control period).
     """
 
-    time_constant_s: float = 20.0
+    time_constant_s: float | None = 20.0
     band: float = 0.1
     limit: float = 2.0
     control_dt: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("time_constant_s", "band", "limit", "control_dt"):
-            check_positive(f"memory.{name}", getattr(self, name))
+            if name != "time_constant_s" or self.time_constant_s is not None:
+                check_positive(f"memory.{name}", getattr(self, name))
 
     def check_control_dt(self, control_dt: float) -> None:
         """The integrals are sums of samples ``control_dt`` apart: refuse an env that
@@ -98,7 +104,8 @@ class VelocityErrorMemory:
     def __init__(self, spec: MemorySpec, n: int):
         self.spec = spec
         self.state = np.zeros((n, len(MEMORY_FIELDS)))
-        self._decay = math.exp(-spec.control_dt / spec.time_constant_s)
+        tau = spec.time_constant_s
+        self._decay = 1.0 if tau is None else math.exp(-spec.control_dt / tau)
 
     def reset(self, n: int | None = None) -> None:
         """Zero every integral (and resize to ``n`` robots if given)."""

@@ -77,6 +77,9 @@ class TrainConfig:
             makes value targets O(1) (see ``vec_env.ScaledReward``).
         memory: append each robot's velocity-error integrals (``agents.memory``, default
             ``MemorySpec``) to its observation, giving the policy integral action.
+        memory_time_constant_s: the integrals' leak time constant, s; None: no leak, a
+            pure integral, the only kind that drives a steady error to zero
+            (``MemorySpec.time_constant_s``).
         init_from: a saved model whose weights start a new run (not a resume: fresh
             optimiser, timesteps from 0). Its networks may read fewer inputs than this
             run's (a memoryless model starting a run with memory): the new inputs' first-
@@ -116,6 +119,7 @@ class TrainConfig:
     log_std_init: float = -0.5
     reward_scale: float | None = None
     memory: bool = False
+    memory_time_constant_s: float | None = 20.0
     init_from: str | None = None
     total_timesteps: int = 50_000_000
     seed: int = 0
@@ -134,6 +138,7 @@ class TrainConfig:
         object.__setattr__(self, "n_range", tuple(int(n) for n in self.n_range))
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
         object.__setattr__(self, "reward", self.source().reward)  # validated, as sorted pairs
+        MemorySpec(time_constant_s=self.memory_time_constant_s)  # validated even when unused
         get_scenario(self.eval_scenario)
         for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "total_timesteps", "eval_freq",
                      "eval_episodes", "checkpoint_freq", "torch_threads"):
@@ -163,7 +168,7 @@ class TrainConfig:
 
     @property
     def memory_spec(self) -> MemorySpec | None:
-        return MemorySpec() if self.memory else None
+        return MemorySpec(time_constant_s=self.memory_time_constant_s) if self.memory else None
 
     @property
     def effective_reward_scale(self) -> float:

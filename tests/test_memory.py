@@ -62,6 +62,15 @@ def test_integrals_leak_skip_large_errors_and_clip():
     np.testing.assert_array_equal(memory.state, 0.0)
 
 
+def test_a_pure_integral_sums_every_sample_in_the_band():
+    pure = VelocityErrorMemory(MemorySpec(time_constant_s=None), 1)
+    biased = _obs(0.0, 0.202)  # 1% fast
+    for _ in range(1000):  # 10 s
+        out = pure.augment(biased[None])
+    assert out[0, len(OBS_FIELDS)] == pytest.approx(0.01 * 10.0, rel=1e-4)  # no leak
+    assert MemorySpec.from_dict(MemorySpec(time_constant_s=None).to_dict()).time_constant_s is None
+
+
 def test_memory_spec_is_validated():
     with pytest.raises(ConfigError, match="memory.time_constant_s"):
         MemorySpec(time_constant_s=0.0)
