@@ -57,7 +57,7 @@ class PPOPolicy:
     def for_env(cls, env: TransportEnv, path: str | None = None) -> PPOPolicy:
         if path is None:
             raise ConfigError("the ppo policy needs a model file: ppo:PATH, e.g. "
-                              "ppo:agents/models/ppo_r4.zip")
+                              "ppo:agents/models/ppo_r5.zip")
         model = load_model(path)
         policy = cls(model)
         agent = env.possible_agents[0]

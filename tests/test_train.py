@@ -193,3 +193,21 @@ def test_smoke_without_out_can_run_twice(tmp_path, monkeypatch, capsys):
     runs = sorted(p for p in tmp_path.iterdir() if p.name.startswith("transport-smoke-"))
     assert len(runs) == 2 and all((p / "model.zip").is_file() for p in runs)
     assert capsys.readouterr().out.count(f"wrote {tmp_path}") == 2
+
+
+def test_shipped_ppo_r5_tracks_within_twice_the_adaptive_error_on_a_held_out_seed():
+    """Issue 5's floor on one episode it was not chosen on (seed 1000 of random-medium is
+    held out from the report's seeds 0-29; checkpoints were chosen on seeds 1000-1019, so
+    this guards the shipped file, not the choice). The leak-free memory is what makes it:
+    ppo_r4, the same network with a leaky memory, holds 1.27% here."""
+    from transport_env.policies import load_policy
+    from transport_env.scenarios import get_scenario
+
+    shipped = f"ppo:{Path(__file__).resolve().parents[1] / 'agents' / 'models' / 'ppo_r5.zip'}"
+    config = get_scenario("random-medium").config(1000)
+    errors = {}
+    for spec in ("adaptive", shipped):
+        metrics = run_episode(load_policy(spec), config, seed=1000, record=False).metrics
+        assert metrics.failure is None, (spec, metrics.failure)
+        errors[spec] = metrics.speed_error_rel
+    assert errors[shipped] <= 2.0 * errors["adaptive"], errors
