@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
-from transport_env.config import MAX_ROBOTS, MIN_ROBOTS, RewardWeights, TransportConfig
+from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_range
 from transport_env.observation import OBS_FIELDS
 from transport_env.scenarios import Scenario, get_scenario, random_config
 from transport_env.task import REWARD_TERMS
@@ -40,6 +40,9 @@ RANDOM = "random"
 suites' payload randomisation with a chosen N range)."""
 
 OBS_DIM = len(OBS_FIELDS)
+
+TARGET_SPEED_STREAM = 7
+"""Second entropy word of the target-speed draw's generator, ``default_rng([seed, 7])``."""
 
 
 def obs_dim(memory: MemorySpec | None) -> int:
@@ -77,12 +80,16 @@ class ConfigSource:
         reward: ``RewardWeights`` fields to override in every episode, as (name, value)
             pairs (a dict is accepted and stored as sorted pairs, to stay immutable).
             The evaluation metrics do not depend on the reward, so training may shape it.
+        target_speed_range: (low, high) m/s: every episode's target speed drawn uniformly
+            from it, seeded by the episode seed (None: the scenario's own; the random
+            scenarios all use 0.2 m/s). Not for scenarios with a schedule of legs.
     """
 
     scenario: str = RANDOM
     n_range: tuple[int, int] = (2, 8)
     duration_s: float | None = 20.0
     reward: tuple[tuple[str, float], ...] = ()
+    target_speed_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         lo, hi = self.n_range
@@ -98,6 +105,15 @@ class ConfigSource:
             raise ConfigError(f"reward overrides must be RewardWeights fields: {exc}") from None
         if self.scenario != RANDOM:
             _scenario(self.scenario)  # fail early on an unknown name
+        if self.target_speed_range is not None:
+            if len(self.target_speed_range) != 2:
+                raise ConfigError(f"target_speed_range must be (low, high), got {self.target_speed_range!r}")
+            low, high = (check_range("target_speed_range", v, 0.0, MAX_TARGET_SPEED)
+                         for v in self.target_speed_range)
+            if low > high:
+                raise ConfigError(f"target_speed_range must be (low, high) with low <= high, got "
+                                  f"{self.target_speed_range}")
+            object.__setattr__(self, "target_speed_range", (low, high))
 
     def _weights(self, base: RewardWeights) -> RewardWeights:
         return dataclasses.replace(base, **dict(self.reward)) if self.reward else base
@@ -116,6 +132,13 @@ class ConfigSource:
             if not self.n_range[0] <= config.n_robots <= self.n_range[1]:
                 raise ConfigError(f"scenario {self.scenario!r} drew n_robots={config.n_robots} for "
                                   f"seed {seed}, outside n_range={self.n_range}; widen n_range")
+        if self.target_speed_range is not None:
+            if config.schedule:
+                raise ConfigError(f"target_speed_range cannot apply to {self.scenario!r}: its "
+                                  "episodes follow a schedule of legs")
+            # A stream of its own, so the draw leaves the scenario's own draws unchanged.
+            speed = np.random.default_rng([seed, TARGET_SPEED_STREAM]).uniform(*self.target_speed_range)
+            config = config.replace(target_speed=float(speed))
         return config.replace(reward=self._weights(config.reward)) if self.reward else config
 
 

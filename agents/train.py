@@ -65,6 +65,9 @@ class TrainConfig:
             is exp(-16) ~ 0 for a payload at rest and has no gradient there, while the
             direction term pays its full weight for a payload at rest, and a pilot run
             (1.5M timesteps) converged to holding still.
+        target_speed_range: (low, high) m/s, each training episode's target speed drawn
+            uniformly from it (None: the scenario's, 0.2 m/s for ``"random"``); see
+            ``ConfigSource``.
         n_envs: env copies (slots = n_envs * n_range[1]).
         workers: worker processes stepping the copies; 0 steps them in the trainer.
     Attributes (PPO, passed to SB3 unchanged unless noted):
@@ -102,6 +105,7 @@ class TrainConfig:
     n_range: tuple[int, int] = (2, 8)
     duration_s: float | None = 20.0
     reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
+    target_speed_range: tuple[float, float] | None = None
     n_envs: int = 16
     workers: int = 2
     learning_rate: float = 3e-4
@@ -137,7 +141,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "n_range", tuple(int(n) for n in self.n_range))
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
-        object.__setattr__(self, "reward", self.source().reward)  # validated, as sorted pairs
+        source = self.source()  # validates the environment fields
+        object.__setattr__(self, "reward", source.reward)  # as sorted pairs
+        object.__setattr__(self, "target_speed_range", source.target_speed_range)
         MemorySpec(time_constant_s=self.memory_time_constant_s)  # validated even when unused
         get_scenario(self.eval_scenario)
         for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "total_timesteps", "eval_freq",
@@ -164,7 +170,8 @@ class TrainConfig:
 
     # ------------------------------------------------------------------ derived
     def source(self) -> ConfigSource:
-        return ConfigSource(self.scenario, self.n_range, self.duration_s, self.reward)
+        return ConfigSource(self.scenario, self.n_range, self.duration_s, self.reward,
+                            self.target_speed_range)
 
     @property
     def memory_spec(self) -> MemorySpec | None:

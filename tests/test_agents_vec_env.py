@@ -180,3 +180,25 @@ def test_first_episodes_are_staggered_across_copies(scenario_file):
     assert ends == [[2, 10], [4, 12], [6, 14], [8, 16]]
     unstaggered = rollout(TransportVecEnv(source, n_copies=4, seed=0, stagger=False), 8)[2]
     assert unstaggered[-1].all() and not unstaggered[:-1].any()
+
+
+def test_target_speed_range_draws_each_episode_s_speed_from_its_seed_alone():
+    from transport_env.errors import ConfigError
+
+    plain = ConfigSource(n_range=(2, 8))
+    varied = ConfigSource(n_range=(2, 8), target_speed_range=[0.1, 0.3])
+    assert varied.target_speed_range == (0.1, 0.3)
+    speeds = []
+    for seed in range(40):
+        config = varied(seed)
+        assert config == plain(seed).replace(target_speed=config.target_speed)  # the rest as before
+        assert config.target_speed == varied(seed).target_speed  # reproducible
+        speeds.append(config.target_speed)
+    assert 0.1 <= min(speeds) < 0.13 and 0.27 < max(speeds) <= 0.3
+    for bad, match in (((0.3, 0.1), "low <= high"),
+                       ((0.1, 0.9), r"target_speed_range must be in \[0.0, 0.5\]"),
+                       ((0.2,), r"must be \(low, high\)")):
+        with pytest.raises(ConfigError, match=match):
+            ConfigSource(target_speed_range=bad)
+    with pytest.raises(ConfigError, match="schedule of legs"):
+        ConfigSource("waypoints", n_range=(8, 8), target_speed_range=(0.1, 0.3))(0)
