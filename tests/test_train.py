@@ -195,10 +195,10 @@ def test_smoke_without_out_can_run_twice(tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().out.count(f"wrote {tmp_path}") == 2
 
 
-def test_shipped_ppo_r5_tracks_within_twice_the_adaptive_error_on_a_held_out_seed():
-    """Issue 5's floor on one episode it was not chosen on (seed 1000 of random-medium is
-    held out from the report's seeds 0-29; checkpoints were chosen on seeds 1000-1019, so
-    this guards the shipped file, not the choice). The leak-free memory is what makes it:
+def test_shipped_ppo_r5_tracks_within_twice_the_adaptive_error_on_a_validation_seed():
+    """Issue 5's speed-error floor, on one episode: seed 1000 of random-medium, one of the
+    validation seeds the checkpoint was chosen on (disjoint from the report's seeds 0-29).
+    It guards the shipped file, not the choice. The leak-free memory is what makes it:
     ppo_r4, the same network with a leaky memory, holds 1.27% here."""
     from transport_env.policies import load_policy
     from transport_env.scenarios import get_scenario
