@@ -42,7 +42,8 @@ suites' payload randomisation with a chosen N range)."""
 OBS_DIM = len(OBS_FIELDS)
 
 TARGET_SPEED_STREAM = 7
-"""Second entropy word of the target-speed draw's generator, ``default_rng([seed, 7])``."""
+"""Second entropy word of the target-speed draw's generator: a stream of its own, so that
+drawing the speed leaves every draw of the scenario itself unchanged."""
 
 
 def obs_dim(memory: MemorySpec | None) -> int:
@@ -106,7 +107,7 @@ class ConfigSource:
         if self.scenario != RANDOM:
             _scenario(self.scenario)  # fail early on an unknown name
         if self.target_speed_range is not None:
-            if len(self.target_speed_range) != 2:
+            if not isinstance(self.target_speed_range, (tuple, list)) or len(self.target_speed_range) != 2:
                 raise ConfigError(f"target_speed_range must be (low, high), got {self.target_speed_range!r}")
             low, high = (check_range("target_speed_range", v, 0.0, MAX_TARGET_SPEED)
                          for v in self.target_speed_range)
@@ -114,6 +115,12 @@ class ConfigSource:
                 raise ConfigError(f"target_speed_range must be (low, high) with low <= high, got "
                                   f"{self.target_speed_range}")
             object.__setattr__(self, "target_speed_range", (low, high))
+            if self.scenario != RANDOM and _scenario(self.scenario).config(0).schedule:
+                self._refuse_schedule()  # here, not at a worker's first reset
+
+    def _refuse_schedule(self) -> None:
+        raise ConfigError(f"target_speed_range cannot apply to {self.scenario!r}: its episodes "
+                          "follow a schedule of legs")
 
     def _weights(self, base: RewardWeights) -> RewardWeights:
         return dataclasses.replace(base, **dict(self.reward)) if self.reward else base
@@ -134,8 +141,7 @@ class ConfigSource:
                                   f"seed {seed}, outside n_range={self.n_range}; widen n_range")
         if self.target_speed_range is not None:
             if config.schedule:
-                raise ConfigError(f"target_speed_range cannot apply to {self.scenario!r}: its "
-                                  "episodes follow a schedule of legs")
+                self._refuse_schedule()
             # A stream of its own, so the draw leaves the scenario's own draws unchanged.
             speed = np.random.default_rng([seed, TARGET_SPEED_STREAM]).uniform(*self.target_speed_range)
             config = config.replace(target_speed=float(speed))

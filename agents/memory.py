@@ -56,7 +56,10 @@ class MemorySpec:
     Attributes:
         time_constant_s: leak time constant, s, long against the ~3 s settling time so
             that the integral holds a bias rather than tracking the present; None: no
-            leak (a pure integral, anti-windup by ``band`` and ``limit`` alone).
+            leak (a pure integral, anti-windup by ``band`` and ``limit`` alone). A pure
+            integral can latch: once the error leaves the band, integration stops and the
+            state holds whatever it had (a fine-tune of ``ppo_r5`` run too long ended
+            held 10.2% fast that way; ``agents/models/README.md``).
         band: relative error beyond which a sample is not integrated (0.1: 10% of the
             target speed, or 5.7 deg of direction).
         limit: clip of each integral, s.
@@ -69,9 +72,14 @@ class MemorySpec:
     control_dt: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("time_constant_s", "band", "limit", "control_dt"):
-            if name != "time_constant_s" or self.time_constant_s is not None:
-                check_positive(f"memory.{name}", getattr(self, name))
+        if self.time_constant_s is not None:
+            try:
+                check_positive("memory.time_constant_s", self.time_constant_s)
+            except ConfigError:
+                raise ConfigError(f"memory.time_constant_s must be finite and > 0, or null for no "
+                                  f"leak, got {self.time_constant_s!r}") from None
+        for name in ("band", "limit", "control_dt"):
+            check_positive(f"memory.{name}", getattr(self, name))
 
     def check_control_dt(self, control_dt: float) -> None:
         """The integrals are sums of samples ``control_dt`` apart: refuse an env that

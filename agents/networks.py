@@ -38,7 +38,9 @@ OBS_SCALE = MappingProxyType({
 
 MEMORY_SCALE = 0.5
 """Divisor of the memory fields (``agents.memory``), s: a 1.5% bias held for the 20 s
-time constant integrates to 0.3 s, a sample at the 10% band edge to at most 2 s."""
+time constant integrates to 0.3 s, a sample at the 10% band edge to at most 2 s. A pure
+integral (no leak) can reach the clip, +-2 s (4 after scaling); the policies trained so
+far rest near 0.25 s."""
 
 
 class ScaledObservation(BaseFeaturesExtractor):

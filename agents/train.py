@@ -144,7 +144,16 @@ class TrainConfig:
         source = self.source()  # validates the environment fields
         object.__setattr__(self, "reward", source.reward)  # as sorted pairs
         object.__setattr__(self, "target_speed_range", source.target_speed_range)
-        MemorySpec(time_constant_s=self.memory_time_constant_s)  # validated even when unused
+        try:
+            MemorySpec(time_constant_s=self.memory_time_constant_s)
+        except ConfigError:
+            raise ConfigError(f"memory_time_constant_s must be finite and > 0, or null for no leak, "
+                              f"got {self.memory_time_constant_s!r}") from None
+        if not self.memory and self.memory_time_constant_s != MemorySpec().time_constant_s:
+            # A recipe that asks for a leak-free memory but forgot memory: true would
+            # otherwise train a memoryless model without a word.
+            raise ConfigError(f"memory_time_constant_s={self.memory_time_constant_s!r} needs "
+                              "memory: true")
         get_scenario(self.eval_scenario)
         for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "total_timesteps", "eval_freq",
                      "eval_episodes", "checkpoint_freq", "torch_threads"):
@@ -283,6 +292,19 @@ def _same_shape_space(saved_space, checkpoint: str | Path, space) -> dict[str, A
     return {"observation_space": space}
 
 
+def _check_same_memory(saved: dict[str, Any], checkpoint: str | Path, cfg: TrainConfig) -> None:
+    """Refuse to resume with another memory than the checkpoint's. The observation shape
+    does not tell a leaky integral from a pure one, and the resumed model would keep the
+    checkpoint's ``MemorySpec`` in its policy kwargs (which ``PPOPolicy`` and the
+    evaluations use) while the training envs integrated with the config's."""
+    recorded = saved["policy_kwargs"].get("features_extractor_kwargs", {}).get("memory")
+    wanted = None if cfg.memory_spec is None else cfg.memory_spec.to_dict()
+    if recorded != wanted:
+        raise ConfigError(f"checkpoint {checkpoint} was trained with memory {recorded}, the config "
+                          f"asks for {wanted}; a resume must keep the memory (use init_from for "
+                          "a new run from its weights)")
+
+
 def warm_start(model: PPO, path: str | Path) -> list[str]:
     """Load the weights of the model at ``path`` into ``model``; returns the names of the
     tensors that were widened. A first-layer weight of the old model may have fewer input
@@ -340,6 +362,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
                 before = _initial(saved[name])
                 if before != getattr(cfg, name):
                     print(f"resume: {name} {before} (checkpoint) -> {getattr(cfg, name)} (config)")
+            _check_same_memory(saved, resume, cfg)
             for name in CHECKPOINT_FIELDS:  # the rollout shape stays the checkpoint's
                 if saved[name] != getattr(cfg, name):
                     print(f"resume: {name}={getattr(cfg, name)} in the config is ignored; the "

@@ -1,6 +1,7 @@
 """Agent-side memory (``agents.memory``): the integrals, the vec env with memory, the warm
 start of a memoryless model, and the same features in training and in ``PPOPolicy``."""
 
+import json
 import math
 from pathlib import Path
 
@@ -68,12 +69,14 @@ def test_a_pure_integral_sums_every_sample_in_the_band():
     for _ in range(1000):  # 10 s
         out = pure.augment(biased[None])
     assert out[0, len(OBS_FIELDS)] == pytest.approx(0.01 * 10.0, rel=1e-4)  # no leak
-    assert MemorySpec.from_dict(MemorySpec(time_constant_s=None).to_dict()).time_constant_s is None
+    as_json = json.loads(json.dumps(MemorySpec(time_constant_s=None).to_dict()))
+    assert as_json["time_constant_s"] is None and MemorySpec.from_dict(as_json).time_constant_s is None
 
 
 def test_memory_spec_is_validated():
-    with pytest.raises(ConfigError, match="memory.time_constant_s"):
-        MemorySpec(time_constant_s=0.0)
+    for bad in (0.0, -1.0, float("inf"), True):
+        with pytest.raises(ConfigError, match=r"memory.time_constant_s must be finite and > 0, or null"):
+            MemorySpec(time_constant_s=bad)
     with pytest.raises(ConfigError, match="unknown memory key"):
         MemorySpec.from_dict({"tau": 1.0})
     with pytest.raises(ConfigError, match="memory.control_dt=0.01 must equal the env's control_dt=0.005"):
@@ -144,10 +147,16 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
 def test_ppo_policy_builds_the_memory_as_training_does(tmp_path, small_disk):
     """A memory model's PPOPolicy feeds its network what the training env copy would."""
     out = tmp_path / "run"
-    train(TrainConfig().smoke().replace(memory=True, out_dir=str(out), workers=0, progress_bar=False,
-                                        eval_episodes=1))
+    cfg = TrainConfig().smoke().replace(memory=True, out_dir=str(out), workers=0, progress_bar=False,
+                                        eval_episodes=1)
+    train(cfg)
     policy = PPOPolicy.for_env(TransportEnv(**small_disk(3)), str(out / "model.zip"))
     assert policy.memory_spec == SPEC
+    # The observation shape cannot tell a leaky integral from a pure one: a resume with
+    # another memory would train on one and record (and evaluate) the other.
+    pure = cfg.replace(memory_time_constant_s=None, total_timesteps=2 * cfg.total_timesteps)
+    with pytest.raises(ConfigError, match="a resume must keep the memory"):
+        train(pure, resume=out / "model.zip")
     # A barely trained policy's errors leave the default band; a wide band makes the
     # integrals move, on both sides alike.
     wide = MemorySpec(band=100.0, limit=100.0)

@@ -148,7 +148,18 @@ def test_train_config_validates_and_round_trips(tmp_path):
         TrainConfig(n_range=(1, 4))
     with pytest.raises(ConfigError, match="unknown TrainConfig key"):
         TrainConfig.from_dict({"n_step": 64})
-    cfg = TrainConfig(n_range=(3, 6), net_arch=(32, 32), batch_size=1024)
+    for fields, match in (({"target_speed_range": (0.2,)}, r"target_speed_range must be \(low, high\)"),
+                          ({"target_speed_range": 0.2}, r"target_speed_range must be \(low, high\)"),
+                          ({"memory": True, "memory_time_constant_s": 0.0},
+                           r"memory_time_constant_s must be finite and > 0, or null"),
+                          ({"memory_time_constant_s": None}, "needs memory: true"),
+                          ({"scenario": "waypoints", "n_range": (8, 8), "target_speed_range": (0.1, 0.3)},
+                           "schedule of legs")):
+        with pytest.raises(ConfigError, match=match):
+            TrainConfig(**fields)
+    cfg = TrainConfig(n_range=(3, 6), net_arch=(32, 32), batch_size=1024, memory=True,
+                      memory_time_constant_s=None, target_speed_range=[0.1, 0.3])
+    assert cfg.target_speed_range == (0.1, 0.3) and cfg.memory_spec.time_constant_s is None
     path = tmp_path / "train.json"
     path.write_text(json.dumps(cfg.to_dict()))
     assert TrainConfig.from_json(path) == cfg

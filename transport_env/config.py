@@ -128,13 +128,14 @@ class RewardWeights:
         arm_margin: fraction of the arm range beyond which the arm-limit penalty
             starts.
         progress_saturation: fraction of the target speed at which the direction
-            term's progress weight reaches 1. At 1.0 (the v0 default) the weight still
+            term's progress weight reaches 1, in [0.05, 1] (near 0 the weight would
+            pay the whole direction term to a payload that barely moves, the loophole
+            it exists to close). At 1.0 (the v0 default) the weight still
             rises as the payload reaches v_des, so the summed tracking terms are
             asymmetric about v_des: running slow by e loses e (linear), running fast
-            loses only the speed kernel's (e/sigma)^2. Any speed spread then puts a
-            learner's optimum above v_des (PPO's ``ppo_r4``, trained with 1.0,
-            settles 1.27% fast). Below 1 the weight is flat near v_des and the optimum
-            is v_des itself.
+            loses only the speed kernel's (e/sigma)^2, and any speed spread puts a
+            learner's optimum above v_des. Below 1 the weight is flat near v_des and
+            the optimum is v_des itself.
     """
 
     speed: float = 1.0
