@@ -97,6 +97,13 @@ class MemorySpec:
         return cls(**data)
 
 
+def recorded_memory(policy_kwargs: dict[str, Any]) -> MemorySpec | None:
+    """The ``MemorySpec`` a saved model's policy kwargs record (``agents.train.make_model``
+    writes it into the features extractor's kwargs), or None for a memoryless model."""
+    memory = policy_kwargs.get("features_extractor_kwargs", {}).get("memory")
+    return None if memory is None else MemorySpec.from_dict(memory)
+
+
 def memory_space(space: spaces.Box, memory: MemorySpec | None) -> spaces.Box:
     """The env's observation Box, extended by the memory fields' bounds (+-limit)."""
     if memory is None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3 import PPO
 
-from agents.memory import MemorySpec, VelocityErrorMemory, memory_space
+from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, recorded_memory
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
@@ -40,8 +40,7 @@ def load_model(path: str | Path) -> PPO:
 
 def model_memory(model: PPO) -> MemorySpec | None:
     """The ``MemorySpec`` a model was trained with, or None for a memoryless one."""
-    memory = model.policy_kwargs.get("features_extractor_kwargs", {}).get("memory")
-    return None if memory is None else MemorySpec.from_dict(memory)
+    return recorded_memory(model.policy_kwargs)
 
 
 class PPOPolicy:

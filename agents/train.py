@@ -39,7 +39,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 
 from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
 from agents.env_copies import RANDOM, ConfigSource
-from agents.memory import MemorySpec
+from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
 from agents.vec_env import ScaledReward, TransportVecEnv
 from transport_env.config import TransportConfig
@@ -297,8 +297,8 @@ def _check_same_memory(saved: dict[str, Any], checkpoint: str | Path, cfg: Train
     does not tell a leaky integral from a pure one, and the resumed model would keep the
     checkpoint's ``MemorySpec`` in its policy kwargs (which ``PPOPolicy`` and the
     evaluations use) while the training envs integrated with the config's."""
-    recorded = saved["policy_kwargs"].get("features_extractor_kwargs", {}).get("memory")
-    wanted = None if cfg.memory_spec is None else cfg.memory_spec.to_dict()
+    recorded = recorded_memory(saved["policy_kwargs"])
+    wanted = cfg.memory_spec
     if recorded != wanted:
         raise ConfigError(f"checkpoint {checkpoint} was trained with memory {recorded}, the config "
                           f"asks for {wanted}; a resume must keep the memory (use init_from for "
