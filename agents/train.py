@@ -438,6 +438,13 @@ def run_from_cli(args) -> int:
         cfg = cfg.smoke()
         if args.out is None:  # a second smoke run must not find the first one's checkpoints
             cfg = cfg.replace(out_dir=tempfile.mkdtemp(prefix="transport-smoke-"))
+    if getattr(args, "engine", "sb3") == "rllib":
+        try:
+            from agents.rllib_train import run_from_cli as run_rllib
+        except ImportError as exc:
+            raise ConfigError(f"--engine rllib needs the rllib extra (pip install -e '.[rllib]', in "
+                              f"its own venv: ray pins gymnasium 1.2.2): {exc}") from exc
+        return run_rllib(args, cfg)
     result = train(cfg, resume=args.resume)
     print(f"wrote {result.model_path} at {result.num_timesteps} timesteps")
     return 0

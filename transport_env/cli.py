@@ -284,7 +284,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", help="N range, e.g. 2-8")
     p.add_argument("--envs", type=int, help="env copies")
     p.add_argument("--workers", type=int, help="worker processes (0 = step the envs in-process)")
-    p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
+    p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint (.zip; with "
+                   "--engine rllib a checkpoint folder)")
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3",
+                   help="sb3 (default) or rllib (Ray RLlib, needs the rllib extra; docs/scaling.md)")
+    p.add_argument("--num-env-runners", type=int, help="rllib: remote env runners (default: --workers)")
+    p.add_argument("--envs-per-runner", type=int, help="rllib: envs each runner steps "
+                   "(default: env copies / runners)")
+    p.add_argument("--num-learners", type=int, help="rllib: remote learners (default 0: in the driver)")
+    p.add_argument("--address", help="rllib: join a Ray cluster (ray://HOST:PORT, HOST:PORT or auto); "
+                   "default: start a local Ray instance")
     p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part "
                    "(into a new temporary folder unless --out is given)")
     p.set_defaults(func=cmd_train)
