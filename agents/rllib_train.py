@@ -54,7 +54,7 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 
 from agents.rllib_env import OBS_SCALE_KEY, TransportMultiAgentEnv, termination_name
 from agents.rllib_policy import META_FILE, MODULE_ID, RLlibPolicy
-from agents.train import TrainConfig, TrainResult
+from agents.train import TrainConfig, TrainResult, derived_seed
 from transport_env.errors import ConfigError
 from transport_env.evaluation import evaluate, summary
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
@@ -135,8 +135,9 @@ class EpisodeTermsCallback(RLlibCallback):
                                      reduce="mean", window=100)
 
 
-def build_config(cfg: TrainConfig, settings: RLlibSettings):
-    """The ``PPOConfig`` of a run (new API stack)."""
+def build_config(cfg: TrainConfig, settings: RLlibSettings, seed: int | None = None):
+    """The ``PPOConfig`` of a run (new API stack); ``seed`` overrides ``cfg.seed`` (a resume
+    re-seeds from (seed, timesteps), as the SB3 engine does)."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -163,7 +164,7 @@ def build_config(cfg: TrainConfig, settings: RLlibSettings):
                   minibatch_size=cfg.batch_size, use_kl_loss=False, vf_clip_param=float("inf"),
                   train_batch_size_per_learner=cfg.n_steps * cfg.n_envs)
         .callbacks(EpisodeTermsCallback)
-        .debugging(seed=cfg.seed)
+        .debugging(seed=cfg.seed if seed is None else seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
 
@@ -273,9 +274,10 @@ class _Run:
                        "curr_entropy_coeff") and np.isscalar(value):
                 w.add_scalar(f"learner/{key}", float(value), timesteps)
 
-    def save(self, path: Path, settings: RLlibSettings) -> Path:
+    def save(self, path: Path, settings: RLlibSettings, timesteps: int) -> Path:
         self.algo.save_to_path(str(path.resolve()))
-        meta = {OBS_SCALE_KEY: True, "module_id": MODULE_ID, "train_config": self.cfg.to_dict(),
+        meta = {OBS_SCALE_KEY: True, "module_id": MODULE_ID, "timesteps": int(timesteps),
+                "train_config": self.cfg.to_dict(),
                 "settings": dataclasses.asdict(settings)}
         (path / META_FILE).write_text(json.dumps(meta, indent=2) + "\n")
         return path
@@ -307,7 +309,12 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
     _init_ray(settings)
     algo = None
     try:
-        algo = build_config(cfg, settings).build_algo()
+        seed = None
+        if resume is not None:
+            # Fresh env streams for the rest of the run, reproducible from (seed, timesteps);
+            # RLlib's own seeding would replay the run's first episodes.
+            seed = derived_seed(cfg.seed, _checkpoint_timesteps(Path(resume)))
+        algo = build_config(cfg, settings, seed).build_algo()
         if resume is not None:
             algo.restore_from_path(str(Path(resume).resolve()))
         placement = env_runner_placement()
@@ -351,7 +358,7 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
                 if learn_s > 0:
                     writer.add_scalar("time/env_over_learn", sample_s / learn_s, timesteps)
                 if timesteps >= next_ckpt:
-                    run.save(ckpt_dir / f"rllib_{timesteps}_steps", settings)
+                    run.save(ckpt_dir / f"rllib_{timesteps}_steps", settings, timesteps)
                     next_ckpt = (timesteps // cfg.checkpoint_freq + 1) * cfg.checkpoint_freq
                 if timesteps >= next_eval:
                     eval_before = run.eval_s
@@ -361,7 +368,7 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
         wall = time.perf_counter() - wall0
         if run.last_eval_at != timesteps:
             run.evaluate(timesteps)
-        final = run.save(out / "checkpoint", settings)
+        final = run.save(out / "checkpoint", settings, timesteps)
         steps = timesteps - start_steps
         stats = {"agent_steps": steps, "iterations": iterations, "wall_s": wall,
                  "agent_steps_per_s": steps / max(wall, 1e-9), "env_runner_sampling_s": sample_s,
@@ -381,6 +388,14 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
             algo.stop()
         if started_ray:
             ray.shutdown()
+
+
+def _checkpoint_timesteps(path: Path) -> int:
+    meta = path / META_FILE
+    if not meta.is_file():
+        raise ConfigError(f"--resume {path}: not a checkpoint of transport train --engine rllib "
+                          f"(no {META_FILE})")
+    return int(json.loads(meta.read_text())["timesteps"])
 
 
 def _restored_timesteps(algo) -> int:
