@@ -295,3 +295,16 @@ def test_two_node_cluster_runs_env_runners_on_both_nodes(tmp_path):
             tail = cluster.stdout.read()
     assert "cluster down" in tail
     assert cluster.returncode == 0
+
+
+@needs_netns
+def test_docs_rllib_snippet_runs():
+    import re
+
+    text = (ROOT / "docs" / "rllib.md").read_text()
+    (block,) = re.findall(r"```python\n(.*?)\n```", text, flags=re.S)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-c", block], env=env, cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "agent steps per robot index: {" in run.stdout

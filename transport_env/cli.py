@@ -215,7 +215,7 @@ VIDEO_SPEEDUP = 5.0
 
 POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, zero, random; "
                "adaptive:PRESET with PRESET default|paper|fixed|no-adapt, calibrated:SECONDS, ppo:PATH to a "
-               "model .zip) or module.path:Class")
+               "model .zip, rllib:PATH to a checkpoint folder of --engine rllib) or module.path:Class")
 
 
 def build_parser() -> argparse.ArgumentParser:
