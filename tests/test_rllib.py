@@ -27,6 +27,7 @@ from transport_env.config import TransportConfig  # noqa: E402
 from transport_env.task import REWARD_TERMS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+TWO = {"n_robots": 2, "payload_mass": 0.5}  # a config valid for N = 2
 
 
 def _fresh_netns() -> bool:
@@ -63,7 +64,7 @@ def test_adapter_passes_rllibs_env_check_with_ordered_agents_and_spaces_built_on
 
 
 def test_render_takes_no_argument_and_returns_a_frame():
-    env = TransportMultiAgentEnv({"transport_config": {"n_robots": 2, "payload_mass": 0.5}, "render_mode": "rgb_array"})
+    env = TransportMultiAgentEnv({"transport_config": TWO, "render_mode": "rgb_array"})
     env.reset(seed=0)
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.any()
@@ -114,8 +115,8 @@ def test_info_helpers_read_nested_and_flat_layouts():
 
 
 def test_reward_scale_and_observation_scaling():
-    base = TransportMultiAgentEnv({"transport_config": {"n_robots": 2, "payload_mass": 0.5}})
-    scaled = TransportMultiAgentEnv({"transport_config": {"n_robots": 2, "payload_mass": 0.5}, "reward_scale": 0.01,
+    base = TransportMultiAgentEnv({"transport_config": TWO})
+    scaled = TransportMultiAgentEnv({"transport_config": TWO, "reward_scale": 0.01,
                                      "scale_observations": True})
     o1, _ = base.reset(seed=3)
     o2, _ = scaled.reset(seed=3)
