@@ -42,7 +42,7 @@ def read_scalar_launches(run_dir: Path) -> list[dict[str, Series]]:
 
 
 def read_evaluation_launches(run_dir: Path) -> list[dict[str, list[tuple[int, dict]]]]:
-    """policy ("ppo" or "reference") -> [(timesteps, summary), ...], one dict per launch.
+    """policy ("ppo", "rllib" or "reference") -> [(timesteps, summary), ...], one dict per launch.
     A launch starts where the timesteps go back, or where the reference (scored once
     per launch, first) appears again."""
     launches: list[dict[str, list[tuple[int, dict]]]] = []
@@ -62,12 +62,14 @@ def reward_per_step(scalars: dict[str, Series]) -> dict[str, Series]:
     """Each reward term per step: logged as such (``episode_terms_per_step/``), or for runs
     logged before that, the episode sums over the mean episode length."""
     out = {}
+    # RLlib runs (agents.rllib_train) logged the episode length under RLlib's own name.
+    length_tag = next((t for t in ("rollout/ep_len_mean", "rollout/episode_len_mean") if t in scalars), None)
     for name in REWARD_TERMS:
         if f"episode_terms_per_step/{name}" in scalars:
             out[f"reward/{name}"] = scalars[f"episode_terms_per_step/{name}"]
-        elif f"episode_terms/{name}" in scalars and "rollout/ep_len_mean" in scalars:
+        elif f"episode_terms/{name}" in scalars and length_tag is not None:
             steps, values = scalars[f"episode_terms/{name}"]
-            length = np.interp(steps, *scalars["rollout/ep_len_mean"])
+            length = np.interp(steps, *scalars[length_tag])
             out[f"reward/{name}"] = (steps, values / length)
     return out
 
@@ -143,12 +145,12 @@ def plot_training(run_dirs, path: str | Path, title: str | None = None, until: i
 
     for ax, key, label, log in ((axes[0, 1], "success_rate", "evaluation: episodes converged", False),
                                 (axes[1, 0], "speed_error_rel", "evaluation: mean speed error (rel.)", True)):
-        for policy, style in (("ppo", "o-"), ("reference", "s--")):
+        for policy, style in (("ppo", "o-"), ("rllib", "o-"), ("reference", "s--")):
             points = evals.get(policy, [])
             if not points:
                 continue
             ax.plot([p[0] / 1e6 for p in points], [p[1][key] for p in points], style,
-                    label=policy if policy == "ppo" else "reference (same episodes, scored per stage)")
+                    label=policy if policy != "reference" else "reference (same episodes, scored per stage)")
         ax.set_title(label)
         ax.set_xlabel("timesteps [M]")
         if log:
