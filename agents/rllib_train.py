@@ -193,6 +193,10 @@ def env_runner_placement() -> dict[str, Any]:
     return {"env_runner_nodes": sorted(a.node_id for a in runners), "nodes": sorted(nodes)}
 
 
+def _finite(value) -> bool:
+    return np.isscalar(value) and isinstance(value, int | float | np.number) and bool(np.isfinite(value))
+
+
 def _get(result: dict, *keys: str, default: float = 0.0) -> float:
     for key in keys:
         if not isinstance(result, dict) or key not in result:
@@ -261,17 +265,19 @@ class _Run:
             f.write(json.dumps(row) + "\n")
 
     def log(self, result: dict, timesteps: int) -> None:
+        """TensorBoard scalars of one iteration; episode means are NaN in an iteration in
+        which no episode ended, and are left out there."""
         w = self.writer
         runners = result.get("env_runners", {})
         for key, value in runners.items():
-            if key.startswith(("episode_terms/", "episode/")) and np.isscalar(value):
+            if key.startswith(("episode_terms/", "episode/")) and _finite(value):
                 w.add_scalar(key, float(value), timesteps)
         for key in ("episode_return_mean", "episode_len_mean"):
-            if np.isscalar(runners.get(key)):
+            if _finite(runners.get(key)):
                 w.add_scalar(f"rollout/{key}", float(runners[key]), timesteps)
         for key, value in result.get("learners", {}).get(MODULE_ID, {}).items():
             if key in ("policy_loss", "vf_loss", "entropy", "mean_kl_loss", "vf_explained_var",
-                       "curr_entropy_coeff") and np.isscalar(value):
+                       "curr_entropy_coeff") and _finite(value):
                 w.add_scalar(f"learner/{key}", float(value), timesteps)
 
     def save(self, path: Path, settings: RLlibSettings, timesteps: int) -> Path:
@@ -352,7 +358,7 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
                 sample_s += _get(result, "timers", "env_runner_sampling_timer")
                 learn_s += _get(result, "timers", "learner_update_timer")
                 run.log(result, timesteps)
-                busy = time.perf_counter() - wall0 - (run.eval_s - 0.0)
+                busy = time.perf_counter() - wall0  # wall0 moves on past each evaluation
                 writer.add_scalar("time/agent_steps_per_s", (timesteps - start_steps) / max(busy, 1e-9),
                                   timesteps)
                 if learn_s > 0:
