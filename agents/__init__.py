@@ -10,6 +10,9 @@
     callbacks.py    reward-term logging, evaluation against the reference, time accounting
     train.py        TrainConfig and train(): ``transport train``
     ppo_policy.py   PPOPolicy: a saved model as a transport_env.Policy (``ppo:PATH``)
+    rllib_env.py    TransportMultiAgentEnv, the env as an RLlib MultiAgentEnv (rllib extra)
+    rllib_train.py  ``transport train --engine rllib``: PPO on RLlib's new API stack
+    rllib_policy.py RLlibPolicy: an RLlib checkpoint as a transport_env.Policy (``rllib:PATH``)
 
 Nothing here is imported by ``transport_env``; importing this package imports nothing.
 """
