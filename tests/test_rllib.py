@@ -201,7 +201,12 @@ def test_smoke_writes_a_checkpoint_that_evaluate_and_the_policy_loader_take(smok
     summary_json = json.loads((out / "summary.json").read_text())
     assert summary_json["num_timesteps"] >= TrainConfig().smoke().total_timesteps
     assert (out / "checkpoint" / "learner_group").is_dir()
-    assert list((out / "tb").glob("rllib_1/events.*"))
+    from agents.curves import read_scalar_launches
+
+    (scalars,) = read_scalar_launches(out)
+    for tag in ("eval/success_rate", "eval_reference/success_rate", "episode/n_robots_mean",
+                "time/agent_steps_per_s", *(f"episode_terms/{t}" for t in REWARD_TERMS)):
+        assert tag in scalars and np.isfinite(scalars[tag][1]).all(), tag
     rows = _evaluations(out / "evaluations.jsonl")
     assert rows[0]["policy"] == "reference" and rows[-1]["timesteps"] == summary_json["num_timesteps"]
     # The loaded checkpoint acts exactly as the learner did at its last evaluation.

@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# The RLlib engine's short learning run and its SB3 twin on the same budget and TrainConfig
-# (docs/scaling.md quotes both), then the 1 -> 2 env-runner scaling runs. Run from the
+# The RLlib engine's short learning run, then the throughput runs on one budget (300k agent
+# steps): the SB3 engine (480k slot steps, ~300k agent steps) and RLlib with 1 and 2 env
+# runners (docs/scaling.md quotes them). Run from the
 # repository root in the rllib venv; Ray starts inside a fresh network namespace here.
 set -euo pipefail
 here=agents/recipes/rllib_short
 ns() { unshare -n sh -c "ip link set lo up && $*"; }
 ns nice -n 10 python -m transport_env.cli train --engine rllib --config $here/config.json \
     --num-env-runners 2 --envs-per-runner 8
-nice -n 10 python -m transport_env.cli train --config $here/sb3.json
+nice -n 10 python -m transport_env.cli train --config $here/sb3_throughput.json
 for k in 1 2; do
     ns nice -n 10 python -m transport_env.cli train --engine rllib --config $here/scaling.json \
         --out runs/rllib_scaling_k$k --num-env-runners $k --envs-per-runner 8
