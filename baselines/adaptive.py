@@ -19,12 +19,12 @@ target direction, ``l`` the arm length, ``v`` the target speed:
    ``q_ddot_r`` is its analytic time derivative using the measured ``theta_dot``,
    ``phi_dot``. ``sigma = +1`` for pushers, ``-1`` for pullers (backward manoeuvre).
 2. Control (eq. 27): ``tau = -K s + Y Theta_hat`` (``+ y0`` for the paper's P = 3
-   parameterisation), motor torques ``tau* = T^T tau`` (docs/DESIGN.md trap 1: the paper's
+   parameterisation), motor torques ``tau* = T^T tau`` (docs/design.md trap 1: the paper's
    ``T^{-1}`` is dimensionally wrong), normalised by the motor limits, clipped to [-1, 1].
 3. Adaptation (eq. 28): ``Theta_hat += -Gamma Y^T s dt`` (explicit Euler at ``dt``), with
    ``Gamma`` scaled per parameter (``baselines.gains``).
 
-Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first observed
+Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first observed
 ``|theta| > pi/2`` is a *puller*, the others *pushers*; chosen at the first ``act`` after
 ``reset`` and again whenever the robot sees its target change (``replan``).
 
@@ -41,34 +41,30 @@ Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first obse
   not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
   transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
   heading change. A puller that starts far from ``pi`` therefore needs a large arm swing
-  and may reach its joint limit, where the manifold is unreachable (docs/DESIGN.md trap 6,
+  and may reach its joint limit, where the manifold is unreachable (docs/design.md trap 6,
   failure mode "arm at limit").
 * ``backward="literal"``. The footnote read literally: ``v -> -v`` and ``theta -> theta -
   pi`` substituted in eq. (20). The two sign changes cancel, the reference is eq. (20)
   for everyone (``sigma = +1``), and there are no pullers. ``theta = pi`` is an unstable
   equilibrium: a robot that starts facing away swings round its grasp point (a pushed
-  trailer) until it faces the target. With the default gains 15 of 20 layouts converged
-  (all robots at ``gamma``), against 18 of 20 for ``"stabilised"``.
+  trailer) until it faces the target.
 * ``roles="arm_aware"`` (option; default ``"paper"``): a robot with ``|theta| > pi/2``
   becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+ ratio * (pi -
   |theta0|)`` stays inside the arm range less a margin; otherwise it is a pusher. It
-  keeps arms further from their limits; it converged in 18 of 20 layouts as well, but
-  not the same 18.
+  keeps arms further from their limits.
 
-Additions to the paper's law, each a documented switch (defaults in brackets):
+Additions to the paper's law, each a documented switch (defaults in brackets; what each
+is worth, measured, is in docs/controller.md):
 
 * ``ramp_s`` [3.0]: the speed reference ramps from 0 to ``v`` (smoothstep, its
   derivative is in ``q_ddot_r``) over the robot's own first ``ramp_s`` seconds, while a
   puller's heading reference uses the full ``v`` from the start, so that pullers turn
   before the payload gets going (the arm swing above shrinks towards ``1 x`` the turn).
-  ``0`` is the paper's step in ``v``: with the default gains 8 of 20 layouts converged
-  without the ramp, 18 of 20 with it.
+  ``0`` is the paper's step in ``v``.
 * ``friction`` ["measured"]: the friction columns of ``Y`` use the measured ``q_dot``,
   as eq. (26) writes ``N(q, q_dot)``. ``"reference"`` uses ``q_dot_r`` (Slotine-Li),
   which adds ``-s^T N s`` of damping and turns a wrong friction estimate into a bias
-  instead of a feedback; with the default gains it converged in 17 of 20 layouts
-  (default: 18 of 20), a little faster. Leaving friction out of ``N`` altogether
-  (exact masses, no adaptation) holds the payload at 0.086 m/s instead of 0.2.
+  instead of a feedback.
 * ``bounds`` [(0.1, 10)]: parameter projection, ``Theta_hat`` clipped to ``[0.1, 10] x``
   nominal (with diagonal ``Gamma`` and the true ``Theta`` inside the box, this projection
   keeps ``V_dot <= -s^T K s``); ``None`` is the pure eq. (28).
@@ -76,7 +72,6 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   a robot whose arm is within the margin of its limit or whose motors saturate. There the
   manifold is unreachable (and eq. 27 is not what the motors apply), and eq. (28) would
   integrate ``s`` without bound. A heuristic anti-windup, outside the Lyapunov argument.
-  Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
 * ``replan`` ["restart"] and ``replan_threshold_deg`` [10]: what a robot does when the
   target changes under it (a new leg of a schedule). It notices the change in its own
   observation: the target speed moves, or its heading relative to the target departs by

@@ -9,7 +9,7 @@ and ``q_dot = T q_dot*`` with::
          [0,        0,        1]]      b = RobotSpec.half_track (NOT the full track)
 
 so ``xi_dot = r (w_R + w_L) / 2`` and ``theta_dot = r (w_R - w_L) / (2 b)``. Power balance,
-``tau*^T q_dot* = tau^T q_dot``, gives the motor torques ``tau* = T^T tau`` (docs/DESIGN.md trap 1;
+``tau*^T q_dot* = tau^T q_dot``, gives the motor torques ``tau* = T^T tau`` (docs/design.md trap 1;
 the paper's eq. (27) writes ``T^{-1}``, which is dimensionally wrong).
 
 Model. Derived by Lagrange-d'Alembert: the equations of motion in the full coordinates
@@ -41,7 +41,7 @@ and the inertia helpers of ``transport_env.scene``:
 * ``I_arm = I_arm_com + m_arm l_a^2``: arm yaw inertia about its pivot.
 * ``m_a l_a``: arm mass times the pivot-to-CoM distance.
 * ``f_xi = 2 d_w / r^2``, ``f_theta = 2 d_w b^2 / r^2``, ``f_phi = d_arm``: the wheel and
-  arm joint damping mapped to ``q`` (``N = T^{-T} D* T^{-1} q_dot``). docs/DESIGN.md trap 3:
+  arm joint damping mapped to ``q`` (``N = T^{-T} D* T^{-1} q_dot``). docs/design.md trap 3:
   without them the controller's speed sits well below the target.
 
 Gravity does no work in the plane and the payload's pull enters only through

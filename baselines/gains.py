@@ -11,7 +11,7 @@ is given one of two ways:
   ``d(Theta_hat_j / Theta_nominal_j)/dt = -gamma_j * (Theta_nominal_j Y_j) . s``: every
   parameter's *relative* change is driven by the power its own term would do on the
   manifold error, whatever its units and magnitude. Masses near 1 kg and inertias near
-  1e-3 kg m^2 then adapt at comparable relative rates (docs/DESIGN.md trap 5); a single
+  1e-3 kg m^2 then adapt at comparable relative rates (docs/design.md trap 5); a single
   absolute ``Gamma`` either leaves the inertias frozen or makes them run away.
 """
 
@@ -66,36 +66,16 @@ class Gains:
 PAPER_GAINS = Gains(K=(0.002, 0.006, 0.01), Gamma=(0.3, 0.5, 0.2), parameterisation="paper")
 """The paper's gains (sec. VI): ``K = diag(0.002, 0.006, 0.01)``, ``Gamma = diag(0.3, 0.5,
 0.2)`` on its P = 3 parameters (core mass, core inertia, arm mass). They were chosen for
-the Webots Pheeno; see ``DEFAULT_GAINS`` for what they do on this robot."""
+the Webots Pheeno; what they do on this robot is in docs/controller.md."""
 
 DEFAULT_GAINS = Gains(K=(3.0, 0.3, 0.02), gamma=30.0, parameterisation="full")
 """Tuned defaults: ``K = diag(3, 0.3, 0.02)``, relative ``gamma = 30 /J`` on all seven
 parameters, ``Theta_hat(0) = 1.5 x nominal``.
 
-How they were chosen: sweeps on the paper scenario (8 robots, 1 kg / 0.33 kg m^2 disk,
-0.2 m/s at 30 deg, ``layout="random"``, 30 s, ``Theta_hat(0) = 1.5 x`` nominal, the
-controller's default switches), counting layouts that converge (speed within 2 %,
-direction within 1 deg, pushers at 30 deg and pullers at -150 deg within 2 deg):
-
-* ``K_xi``: friction is compensated along the measured speed (eq. 26), so a 1.5 x
-  friction estimate feeds back ``+0.5 f_xi xi_dot``; ``K_xi`` must exceed
-  ``0.5 f_xi = 2.2 N s/m`` or the speed runs away before adaptation catches up
-  (``K = (1, 0.1, 0.02)`` without the ramp: 2 of 10 layouts). ``K_xi = 3`` and ``5`` did equally well (19/20).
-* ``K_theta``: 0.1 converged in 13 of 20 layouts, 0.3 in 18 of 20 (seeds 0-19) and
-  19 of 20 (seeds 20-39), 0.6 in 19 of 20; 1.0 in none (the discrete-time loop gain
-  ``K_theta dt / (I_t + I_arm)`` passes 2 at ``dt = 10 ms``). 0.3 keeps a 2 x margin.
-* ``K_phi``: 0.01 and 0.02 alike (19/20); the free arm's ``I_arm = 2e-4 kg m^2`` caps
-  it near ``2 I_arm / dt = 0.04``.
-* ``gamma``: 10, 30 and 100 all converged in 18 of 20 layouts, with median convergence
-  times 4.1, 3.6 and 2.8 s; 30 is the middle. The scaling, not the value, is what
-  matters: one absolute ``Gamma`` for all parameters cannot suit both ``f_xi = 4.4`` and
-  ``I_arm = 2e-4``.
-* The switches of ``AdaptiveController`` matter as much: with these gains, dropping the
-  parameter bounds and adaptation freeze (pure eq. 28) left 9 of 20 layouts converging,
-  dropping the speed ramp 8 of 20.
-
-With these values 37 of the 40 layouts of seeds 0-39 converged, in a median 3.1-3.6 s;
-the 3 failures were arms held at a joint limit (docs/DESIGN.md trap 6)."""
+Chosen by sweeps on the paper scenario's layouts; the sweep, its counts and the reasons
+behind each value are in docs/controller.md. ``K_xi`` must exceed ``0.5 f_xi`` (a 1.5 x
+friction estimate feeds back ``+0.5 f_xi xi_dot``), and ``K_theta dt / (I_t + I_arm)``
+must stay below 2 at ``dt = 10 ms``."""
 
 FIXED_GAINS = DEFAULT_GAINS.replace(gamma=0.0, initial_factor=1.0)
 """The default ``K`` with adaptation off and the exact nominal parameters: a fixed,

@@ -31,19 +31,32 @@ def _first_table(markdown: str) -> str:
     return "\n".join(lines[start:end])
 
 
-def test_result_tables_in_the_readme_are_the_ones_the_commands_wrote():
-    """Every `transport compare/report ... --out results/X` line in the README is the
-    command that wrote results/X (its "Regenerate with" line), and the table that file
-    opens with (summary.md's per-policy table, report.md's overview) is in the README
-    verbatim, as the first table after the command."""
-    readme = (ROOT / "README.md").read_text()
-    commands = re.findall(r"^(transport (?:compare|report) .*--out (results/\S+))$", readme, flags=re.M)
-    assert len(commands) >= 3
+def _commands_and_tables(page: Path) -> list[tuple[str, str]]:
+    return re.findall(r"^(transport (?:compare|report) .*--out (results/\S+))$", page.read_text(), flags=re.M)
+
+
+def _check_tables(page: Path) -> int:
+    """Every `transport compare/report ... --out results/X` line on ``page`` is the command
+    that wrote results/X (its "Regenerate with" line), and the table that file opens with
+    (summary.md's per-policy table, report.md's overview) is on the page verbatim, as the
+    first table after the command. Returns how many commands were checked."""
+    text = page.read_text()
+    commands = _commands_and_tables(page)
     for command, out in commands:
         folder = ROOT / out
         written = folder / ("report.md" if (folder / "report.md").exists() else "summary.md")
-        text = written.read_text()
-        assert f"```\n{command}\n```" in text, f"{written.relative_to(ROOT)} was written by another command"
-        after_command = readme[readme.index(command):]
-        assert _first_table(after_command) == _first_table(text), (
-            f"README's table after the command for {out} differs from {written.relative_to(ROOT)}")
+        source = written.read_text()
+        assert f"```\n{command}\n```" in source, f"{written.relative_to(ROOT)} was written by another command"
+        after_command = text[text.index(command):]
+        assert _first_table(after_command) == _first_table(source), (
+            f"{page.relative_to(ROOT)}: the table after the command for {out} differs from "
+            f"{written.relative_to(ROOT)}")
+    return len(commands)
+
+
+def test_result_tables_in_docs_results_are_the_ones_the_commands_wrote():
+    assert _check_tables(ROOT / "docs" / "results.md") >= 10
+
+
+def test_readme_headline_table_is_the_one_the_report_wrote():
+    assert _check_tables(ROOT / "README.md") == 1

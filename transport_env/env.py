@@ -115,15 +115,27 @@ class TransportEnv(ParallelEnv):
     zero torque.
 
     ## Reward (shared team reward, the same for every agent)
-    ``reward = speed + direction + yaw_rate + effort + action_rate + arm_limit``; the terms are
-    returned in ``infos[agent]["reward_terms"]`` and their weights live in
-    ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
-    speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
-    along-track and cross-track velocity error, each at most its weight; the direction
-    term is weighted by progress along the target, so standing still earns nothing; with
-    ``progress_saturation`` below 1 that weight is flat near v_des, see ``RewardWeights``), a payload
-    yaw-rate penalty, an effort penalty, a penalty on the step-to-step change of the
-    actions (weight 0 by default), and a penalty on arms near their limit.
+    With u the target direction, v the payload CoM velocity, a the actions and
+    sigma = ``speed_scale`` * max(v_des, 0.05) (the formulas are ``task.reward_terms``):
+
+    ```
+    reward      = speed + direction + yaw_rate + effort + action_rate + arm_limit
+    speed       =  w_speed       * exp(-((v.u - v_des)/sigma)^2)
+    direction   =  w_direction   * exp(-((v x u)/sigma)^2) * clip(v.u / (p v_des), 0, 1)
+    yaw_rate    = -w_yaw_rate    * omega_z^2
+    effort      = -w_effort      * mean(a^2)
+    action_rate = -w_action_rate * mean((a - a_prev)^2)    (0 on an episode's first step)
+    arm_limit   = -w_arm_limit   * mean(clip((|phi|/phi_max - m)/(1 - m), 0, 1)^2)
+    ```
+
+    The terms are returned in ``infos[agent]["reward_terms"]`` and sum exactly to the
+    reward. Their weights are ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1,
+    0.05, 0, 0.5; ``speed_scale`` 0.25, margin m = 0.8, ``progress_saturation`` p = 1).
+    The direction term is weighted by progress along u, so a payload at rest earns neither
+    tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
+    (running slow by a fraction e loses e, running fast only the speed kernel's
+    (e v_des/sigma)^2); p = 0.5 makes it symmetric near v_des. The action-rate term
+    (off by default) prices torque chatter, which the other terms leave free.
 
     ## Episode end
     Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
@@ -138,6 +150,62 @@ class TransportEnv(ParallelEnv):
     ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
     ``TransportConfig`` fields; given with ``config`` they override it.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
+    Angles are in degrees at this edge and in radians inside.
+
+    | field | default | meaning |
+    |---|---|---|
+    | ``n_robots`` | 8 | N, 2-32 |
+    | ``payload_shape`` | ``"disk"`` | ``"disk"``, ``"rectangle"`` or ``"polygon"`` |
+    | ``payload_size`` | 0.5 | disk radius; ``[length, width]``; or convex ``[[x, y], ...]`` (m) |
+    | ``payload_mass`` | 1.0 | kg, at most 0.4 kg x N (the carrying capacity) |
+    | ``payload_inertia`` | 0.33 | yaw inertia about the CoM, kg m^2 (independent of the shape) |
+    | ``payload_com_offset`` | [0, 0] | CoM from the shape's origin, m (unknown to the controller) |
+    | ``target_speed`` | 0.2 | m/s, 0-0.5 |
+    | ``target_heading_deg`` | 30 | direction of transport, deg |
+    | ``layout`` | ``"random"`` | ``"even"``, ``"random"`` (seeded by ``reset``), ``"explicit"`` |
+    | ``placements`` | none | ``"explicit"``: ``grasp_point``, ``arm_angle_deg``, ``heading_deg`` per robot|
+    | ``duration_s`` | 30 | episode length, s |
+    | ``control_dt`` | 0.01 | control period, s (<= 0.01; a multiple of ``physics_dt``) |
+    | ``physics_dt`` | 0.002 | MuJoCo step, s (implicitfast, elliptic cones) |
+    | ``obs_noise`` | 0 | sensor-noise scale |
+    | ``schedule`` | none | legs of ``start_s``, ``target_speed``, ``target_heading_deg`` (first: the start) |
+    | ``motor_failures`` | [] | ``[{"robot": i, "time_s": t}]``: robot i's motors go limp at t |
+    | ``mass_change`` | none | ``{"time_s": t, "factor": k}``: payload mass and inertia x k at t |
+    | ``grasp_enabled`` | true | false leaves the robots free (kinematics tests) |
+    | ``tip_angle_deg``, ``payload_drop_m`` | 30, 0.05 | termination thresholds |
+    | ``robot`` | ``RobotSpec()`` | the robot design (below) |
+    | ``reward`` | ``RewardWeights()`` | reward weights |
+
+    Every value is validated; a bad one raises ``ConfigError`` naming the field and the
+    allowed range. ``TransportConfig.from_json(path)`` loads a JSON object of these
+    fields; an unknown key is an error.
+
+    Layouts: ``even`` spreads the grasp points evenly (by arc length) around the
+    boundary, each arm along the inward normal, phi = 0. ``random`` jitters them by up
+    to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
+    phi uniformly in +-60 deg; the heading follows. In every layout the core is placed at
+    grasp point - arm vector, so the holonomic constraint holds exactly at reset, and a
+    layout whose robots touch is redrawn (``random``) or refused (``even``, ``explicit``).
+
+    ## The robot (``RobotSpec``, SI)
+    | quantity | value | quantity | value |
+    |---|---|---|---|
+    | wheel radius r | 0.03 m | half track (centre to wheel) | 0.075 m |
+    | core mass | 1.0 kg | wheel mass | 0.04 kg each |
+    | arm length l (pivot to grasp) | 0.10 m | arm mass (uniform rod) | 0.06 kg |
+    | chassis | 0.16 x 0.12 x 0.04 m | casters | 4, at (+-0.07, +-0.05) m |
+    | grasp height | 0.08 m | arm range | +-81 deg (0.9 x 90 deg) |
+    | wheel / arm torque limit | 0.04 / 0.15 N m | wheel / arm viscous friction | 0.002 / 0.01 N m s/rad |
+    | tyre friction | 1.0 | payload capacity | 0.4 kg per robot |
+    | wheel rolling resistance C_rr | 0 (off) | | |
+
+    The arm's joint stop is compiled ``scene.ARM_STOP_COMPLIANCE`` (0.57 deg) inside
+    +-81 deg, because MuJoCo's soft stops let a pressed arm go a little past its range.
+    With ``wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
+    ``C_rr r F_n`` against its rolling, with ``F_n`` its contact normal force, faded out
+    below a 5 mm/s rim speed; no controller model includes it. The robots hold the
+    payload's weight on their arm tips (no gravity compensation); the config refuses a
+    payload above 0.4 kg x N.
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the

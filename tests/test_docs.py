@@ -1,0 +1,56 @@
+"""The README stays short, every relative link in it and in docs/ resolves, and docs/env.md
+is the page docs/gen_env_md.py writes from the TransportEnv docstring today."""
+
+import importlib.util
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+README_WORD_LIMIT = 2000
+
+
+def test_readme_has_at_most_2000_words():
+    words = len((ROOT / "README.md").read_text().split())
+    assert words <= README_WORD_LIMIT, f"README.md has {words} words; move detail to docs/"
+
+
+def _relative_links(markdown: str) -> list[str]:
+    # [text](target) and ![alt](target), without the code spans and blocks around them
+    text = re.sub(r"```.*?```", "", markdown, flags=re.S)
+    text = re.sub(r"`[^`\n]*`", "", text)
+    targets = re.findall(r"\]\(([^)\s]+)\)", text)
+    return [t for t in targets if not re.match(r"^[a-z]+:", t) and not t.startswith("#")]
+
+
+def test_every_relative_link_in_readme_and_docs_resolves():
+    broken = []
+    checked = 0
+    for page in PAGES:
+        for target in _relative_links(page.read_text()):
+            checked += 1
+            if not (page.parent / target.split("#")[0]).exists():
+                broken.append(f"{page.relative_to(ROOT)} -> {target}")
+    assert checked >= 10  # the pages do link to each other; a regex gone blind must fail
+    assert not broken, "broken links:\n" + "\n".join(broken)
+
+
+def test_link_check_sees_a_broken_link():
+    assert _relative_links("see [x](missing.md) and [y](https://example.org) `[z](a.md)`") == ["missing.md"]
+
+
+def test_docs_env_md_is_generated_from_the_current_docstring():
+    spec = importlib.util.spec_from_file_location("gen_env_md", ROOT / "docs" / "gen_env_md.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (ROOT / "docs" / "env.md").read_text() == gen.render(), (
+        "docs/env.md is stale: run  python docs/gen_env_md.py")
+
+
+def test_readme_layout_of_the_code_is_a_tree_of_at_most_15_lines():
+    readme = (ROOT / "README.md").read_text()
+    section = readme[readme.index("## Layout of the code"):]
+    tree = re.search(r"```\n(.*?)\n```", section, flags=re.S).group(1).splitlines()
+    folders = {line.split()[0] for line in tree if line and not line[0].isspace()}
+    assert len(tree) <= 15
+    assert {"transport_env/", "baselines/", "agents/", "tests/", "docs/"} <= folders
