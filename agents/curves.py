@@ -112,11 +112,9 @@ def _until(series: dict, last: int) -> dict:
 
 
 def plot_training(run_dirs, path: str | Path, title: str | None = None, until: int | None = None) -> None:
-    import matplotlib
+    from transport_env.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]
     scalars = stitch([{**launch, **reward_per_step(launch)}
                       for d in run_dirs for launch in read_scalar_launches(d)])

@@ -5,7 +5,8 @@ import re
 
 import pytest
 
-from transport_env.cli import EVALUATE_FIELDS, main
+from transport_env.cli import main
+from transport_env.metrics import METRICS
 
 
 def test_demo_writes_figures_metrics_and_video(tmp_path, capsys):
@@ -30,7 +31,7 @@ def test_evaluate_json_schema(tmp_path):
     assert 0.0 <= result["summary"]["success_rate"] <= 1.0
     assert [e["seed"] for e in result["episodes"]] == [5, 6]
     for e in result["episodes"]:
-        assert set(EVALUATE_FIELDS) <= set(e)
+        assert set(METRICS) <= set(e)
         assert e["failure"] is None or isinstance(e["failure"], str)
 
 

@@ -63,27 +63,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-METRIC_ROWS = (
-    ("converged", "converged", "{}"),
-    ("convergence_time_s", "convergence time [s]", "{:.2f}"),
-    ("speed_error_rel", "speed error (last 25%) [%]", "{:.3%}"),
-    ("heading_error_deg", "direction error (last 25%) [deg]", "{:.3f}"),
-    ("yaw_rate_rms", "payload yaw-rate RMS [rad/s]", "{:.5f}"),
-    ("lateral_drift_m", "lateral drift [m]", "{:.4f}"),
-    ("max_grasp_force_N", "peak grasp force [N]", "{:.2f}"),
-    ("mean_grasp_force_N", "mean grasp force [N]", "{:.2f}"),
-    ("effort", "effort [sum of squared normalised torques]", "{:.4f}"),
-    ("max_abs_arm_deg", "max |arm angle| [deg]", "{:.1f}"),
-    ("failure", "failure", "{}"),
-)
-
-
 def _format_metrics(metrics: dict) -> str:
+    """Every metric but the seed, one line each, labelled and formatted by its ``MetricInfo``."""
+    from transport_env.metrics import METRICS
+
     lines = []
-    for key, label, fmt in METRIC_ROWS:
+    for key, info in METRICS.items():
+        if key == "seed":
+            continue
         value = metrics[key]
-        text = "-" if value is None else fmt.format(value)
-        lines.append(f"  {label:<44} {text}")
+        text = "-" if value is None else info.fmt.format(value)
+        lines.append(f"  {info.title:<44} {text}")
     return "\n".join(lines)
 
 
@@ -120,7 +110,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     result = run_episode(load_policy(args.policy), config, args.seed, record=True,
                          frame_callback=grab if args.video else None)
     traj, metrics = result.trajectory, result.metrics.as_dict()
-    plot_trajectories(traj, out / "trajectories.png",
+    plot_trajectories({args.policy: traj}, out / "trajectories.png",
                       title=f"{args.policy} on {args.scenario} (seed {args.seed})")
     plot_time_series(traj, out / "time_series.png")
     heading = np.degrees(traj.robot_headings[-1])
@@ -155,10 +145,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario)
     seeds = range(args.seed, args.seed + args.episodes)
     results = evaluate(load_policy(args.policy), ((s, scenario.config(s)) for s in seeds))
-    episodes = []
-    for r in results:
-        m = r.metrics.as_dict()
-        episodes.append({k: m[k] for k in EVALUATE_FIELDS})
+    episodes = [r.metrics.as_dict() for r in results]  # every metric (metrics.METRICS)
     _write_json({"summary": summary(results), "episodes": episodes}, args.json)
     return 0
 
@@ -204,10 +191,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     return run_from_cli(args)
 
 
-EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
-                   "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure",
-                   "max_abs_arm_deg", "mean_grasp_force_N", "recovery_time_s", "in_band_fraction",
-                   "arm_at_stop_fraction")
 VIDEO_FPS = 15
 VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""

@@ -14,24 +14,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from transport_env.evaluation import run_episode
-from transport_env.metrics import EpisodeMetrics, Trajectory
+from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory
+from transport_env.plots import plot_metrics, plot_trajectories
 from transport_env.policies import load_policy
 from transport_env.scenarios import get_scenario
 
-CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "speed_error_rel",
-              "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
-              "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
-              "in_band_fraction", "arm_at_stop_fraction", "wall_time_s")
-PLOTTED_METRICS = (
-    ("convergence_time_s", "convergence time [s]"),
-    ("speed_error_rel", "speed error (rel.)"),
-    ("heading_error_deg", "direction error [deg]"),
-    ("yaw_rate_rms", "payload yaw-rate RMS [rad/s]"),
-    ("max_grasp_force_N", "peak grasp force [N]"),
-    ("effort", "effort"),
-)
+CSV_FIELDS = ("policy", "seed", "n_robots", *(name for name in METRICS if name != "seed"), "wall_time_s")
+"""The columns of ``results.csv``: the episode's policy, seed and N, every metric, the wall time."""
+TABLE_COLUMNS = sorted((name for name, info in METRICS.items() if info.column is not None),
+                       key=lambda name: METRICS[name].column)
+"""The metrics of ``summary_table``, in column order."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +56,7 @@ def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers
         load_policy(spec)
     get_scenario(scenario)
     tasks = [(p, scenario, s, s == trajectory_seed) for p in policies for s in seeds]
-    bar = _progress(len(tasks), progress)
+    bar = tqdm(total=len(tasks), unit="episode", desc="compare", disable=not progress)
     outputs = []
     if workers <= 1:
         for task in tasks:
@@ -80,22 +75,6 @@ def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers
     return rows, trajectories
 
 
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress(total: int, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="episode", desc="compare")
-
-
 def write_csv(rows: list[EpisodeRow], path: Path) -> None:
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
@@ -108,30 +87,45 @@ def _median(values: list[float]) -> float:
     return float(np.median(values)) if values else math.nan
 
 
+def _is_flag(name: str) -> bool:
+    return EpisodeMetrics.__dataclass_fields__[name].type == "bool"
+
+
+def _head(name: str) -> str:
+    info = METRICS[name]
+    if info.count_column:
+        return f"{info.count_column} | median {info.short} [{info.unit}]"
+    if _is_flag(name):
+        return info.short
+    return f"median {info.short}" + (f" [{info.unit}]" if info.unit else "")
+
+
+def _cells(name: str, ms: list[EpisodeMetrics]) -> str:
+    """The table cell(s) of one metric for one policy's episodes: the share of episodes
+    for a bool, else the median over the episodes where it is defined."""
+    info = METRICS[name]
+    values = [getattr(m, name) for m in ms]
+    if _is_flag(name):
+        return info.column_fmt.format(sum(values) / len(values))
+    defined = [v for v in values if v is not None]
+    cell = info.column_fmt.format(_median(defined))
+    return f"{len(defined)}/{len(values)} | {cell}" if info.count_column else cell
+
+
 def summary_table(rows: list[EpisodeRow]) -> str:
-    """A markdown table, one line per policy, then the failure breakdown."""
+    """A markdown table, one line per policy, then the failure breakdown. A metric that is
+    defined in only some episodes and counts them (recovery after events) gets its columns
+    only when some episode defines it."""
     policies = list(dict.fromkeys(r.policy for r in rows))
-    events = any(r.metrics.recovery_time_s is not None for r in rows)
-    lines = [
-        "| policy | episodes | success | median conv. time [s] | median in band | median speed err. | "
-        "median dir. err. [deg] | median yaw-rate RMS [rad/s] | median peak grasp force [N] | "
-        "median effort |" + (" recovered | median recovery [s] |" if events else ""),
-        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
-    ]
+    columns = [name for name in TABLE_COLUMNS if not METRICS[name].count_column
+               or any(getattr(r.metrics, name) is not None for r in rows)]
+    heads = ["policy", "episodes", *(_head(name) for name in columns)]
+    n_cells = sum(2 if METRICS[name].count_column else 1 for name in columns) + 2
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * n_cells]
     failures: dict[str, dict[str, int]] = {}
     for p in policies:
         ms = [r.metrics for r in rows if r.policy == p]
-        conv = [m.convergence_time_s for m in ms if m.convergence_time_s is not None]
-        lines.append(
-            f"| {p} | {len(ms)} | {sum(m.converged for m in ms) / len(ms):.0%} | "
-            f"{_median(conv):.1f} | {_median([m.in_band_fraction for m in ms]):.0%} | "
-            f"{_median([m.speed_error_rel for m in ms]):.2%} | "
-            f"{_median([m.heading_error_deg for m in ms]):.2f} | "
-            f"{_median([m.yaw_rate_rms for m in ms]):.4f} | "
-            f"{_median([m.max_grasp_force_N for m in ms]):.2f} | "
-            f"{_median([m.effort for m in ms]):.3f} |"
-            + (_recovery_cells(ms) if events else "")
-        )
+        lines.append(f"| {p} | {len(ms)} | " + " | ".join(_cells(name, ms) for name in columns) + " |")
         counts: dict[str, int] = {}
         for m in ms:
             if m.failure is not None:
@@ -144,67 +138,6 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _recovery_cells(ms: list[EpisodeMetrics]) -> str:
-    rec = [m.recovery_time_s for m in ms if m.recovery_time_s is not None]
-    return f" {len(rec)}/{len(ms)} | {_median(rec):.1f} |"
-
-
-def plot_metrics(rows: list[EpisodeRow], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    policies = list(dict.fromkeys(r.policy for r in rows))
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
-    for ax, (key, label) in zip(axes.ravel(), PLOTTED_METRICS, strict=True):
-        data = []
-        for p in policies:
-            vals = [getattr(r.metrics, key) for r in rows if r.policy == p]
-            data.append([v for v in vals if v is not None and math.isfinite(v)] or [math.nan])
-        ax.boxplot(data, tick_labels=policies, showfliers=True)
-        ax.tick_params(axis="x", labelrotation=20, labelsize=8)
-        ax.set_title(label, fontsize=10)
-        ax.grid(alpha=0.3, axis="y")
-        if key in ("speed_error_rel", "heading_error_deg", "yaw_rate_rms"):
-            ax.set_yscale("log")
-    fig.suptitle("Per-episode metrics by policy (same seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def plot_trajectories(trajectories: dict[str, Trajectory], seed: int, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 6))
-    for policy, traj in trajectories.items():
-        p = traj.payload_position
-        ax.plot(p[:, 0], p[:, 1], lw=1.8, label=policy)
-    if trajectories:
-        # Same seed, same start and targets for every policy: draw once the path of a
-        # payload that moved at the commanded velocity from t = 0. Along a schedule it
-        # turns where the legs change, so a per-leg heading error shows as a kink gap.
-        first = next(iter(trajectories.values()))
-        dt = np.diff(first.time, prepend=0.0)
-        velocity = first.target_speeds[:, None] * np.stack(
-            [np.cos(first.target_headings), np.sin(first.target_headings)], axis=1)
-        commanded = first.payload_position[0, :2] + np.cumsum(velocity * dt[:, None], axis=0)
-        ax.plot(commanded[:, 0], commanded[:, 1], "k--", lw=1, label="commanded path")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"Payload CoM paths, seed {seed}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def write_report(rows, trajectories, scenario: str, seed: int, out: Path, command: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "results.csv")
@@ -213,4 +146,4 @@ def write_report(rows, trajectories, scenario: str, seed: int, out: Path, comman
     (out / "summary.md").write_text(text)
     plot_metrics(rows, out / "metrics.png")
     if trajectories:
-        plot_trajectories(trajectories, seed, out / "trajectories.png")
+        plot_trajectories(trajectories, out / "trajectories.png", title=f"Payload CoM paths, seed {seed}")

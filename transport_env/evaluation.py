@@ -10,7 +10,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.metrics import EpisodeMetrics, Trajectory, episode_metrics
+from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory, episode_metrics
 from transport_env.policy import Policy
 
 PolicyFactory = Callable[[TransportEnv], Policy]
@@ -120,9 +120,9 @@ def summary(results: list[EpisodeResult]) -> dict:
         return out
     metrics = [r.metrics for r in results]
     out["success_rate"] = float(np.mean([m.converged for m in metrics]))
-    for key in ("in_band_fraction", "speed_error_rel", "heading_error_deg", "yaw_rate_rms", "lateral_drift_m",
-                "effort"):
-        out[key] = float(np.mean([getattr(m, key) for m in metrics]))
+    for key, info in METRICS.items():
+        if info.mean_in_summary:
+            out[key] = float(np.mean([getattr(m, key) for m in metrics]))
     for failure in sorted({m.failure for m in metrics if m.failure is not None}):
         out[f"failure_{failure}"] = float(np.mean([m.failure == failure for m in metrics]))
     return out

@@ -36,7 +36,7 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -83,25 +83,90 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class MetricInfo:
+    """What a metric is, defined once on its ``EpisodeMetrics`` field; every table, CSV,
+    plot and JSON summary of the metrics is derived from these.
+
+    Attributes:
+        label: what it is, for people ("convergence time").
+        unit: its unit ("s", "deg"); "" for a pure number or a share.
+        fmt: how one value prints (``transport demo``).
+        column: its place among the per-policy columns of ``compare.summary_table``;
+            None keeps it out of that table. A bool is shown as the share of episodes
+            where it holds, anything else as the median over episodes.
+        short: the column head ("median {short} [{unit}]" or, for a bool, "{short}").
+        column_fmt: how the table cell prints.
+        count_column: for a metric that is None in some episodes, the head of a column
+            that counts the episodes where it is not; the columns appear only when one is.
+        plot_log: None keeps it out of ``metrics.png``; else a box plot, log axis if True.
+        mean_in_summary: its mean is in ``evaluation.summary`` (``transport evaluate``,
+            training logs).
+    """
+
+    label: str
+    unit: str = ""
+    fmt: str = "{}"
+    column: int | None = None
+    short: str = ""
+    column_fmt: str = "{}"
+    count_column: str = ""
+    plot_log: bool | None = None
+    mean_in_summary: bool = False
+
+    @property
+    def title(self) -> str:
+        """The label with its unit: "convergence time [s]"."""
+        return f"{self.label} [{self.unit}]" if self.unit else self.label
+
+
+def metric(default=MISSING, **info) -> Field:
+    """An ``EpisodeMetrics`` field carrying its ``MetricInfo``."""
+    return field(default=default, metadata={"metric": MetricInfo(**info)})
+
+
+@dataclass(frozen=True)
 class EpisodeMetrics:
-    seed: int
-    converged: bool
-    convergence_time_s: float | None
-    speed_error_rel: float
-    heading_error_deg: float
-    yaw_rate_rms: float
-    lateral_drift_m: float
-    max_grasp_force_N: float
-    mean_grasp_force_N: float
-    effort: float
-    max_abs_arm_deg: float
-    failure: str | None
-    recovery_time_s: float | None = None
-    in_band_fraction: float = math.nan
-    arm_at_stop_fraction: float = math.nan
+    """The metrics of one episode; definitions in this module's docstring. Adding a metric
+    is one field here: the CSV, the tables, the plots and the summaries follow."""
+
+    seed: int = metric(label="seed")
+    converged: bool = metric(label="converged", column=0, short="success", column_fmt="{:.0%}")
+    convergence_time_s: float | None = metric(
+        label="convergence time", unit="s", fmt="{:.2f}", column=1, short="conv. time",
+        column_fmt="{:.1f}", plot_log=False)
+    speed_error_rel: float = metric(
+        label="speed error (last 25%)", fmt="{:.3%}", column=3, short="speed err.", column_fmt="{:.2%}",
+        plot_log=True, mean_in_summary=True)
+    heading_error_deg: float = metric(
+        label="direction error (last 25%)", unit="deg", fmt="{:.3f}", column=4, short="dir. err.",
+        column_fmt="{:.2f}", plot_log=True, mean_in_summary=True)
+    yaw_rate_rms: float = metric(
+        label="payload yaw-rate RMS", unit="rad/s", fmt="{:.5f}", column=5, short="yaw-rate RMS",
+        column_fmt="{:.4f}", plot_log=True, mean_in_summary=True)
+    lateral_drift_m: float = metric(label="lateral drift", unit="m", fmt="{:.4f}", mean_in_summary=True)
+    max_grasp_force_N: float = metric(
+        label="peak grasp force", unit="N", fmt="{:.2f}", column=6, short="peak grasp force",
+        column_fmt="{:.2f}", plot_log=False)
+    mean_grasp_force_N: float = metric(label="mean grasp force", unit="N", fmt="{:.2f}")
+    effort: float = metric(
+        label="effort", fmt="{:.4f}", column=7, short="effort", column_fmt="{:.3f}", plot_log=False,
+        mean_in_summary=True)
+    max_abs_arm_deg: float = metric(label="max |arm angle|", unit="deg", fmt="{:.1f}")
+    failure: str | None = metric(label="failure")
+    recovery_time_s: float | None = metric(
+        None, label="recovery time", unit="s", fmt="{:.2f}", column=8, short="recovery", column_fmt="{:.1f}",
+        count_column="recovered")
+    in_band_fraction: float = metric(
+        math.nan, label="in band (last 25%)", fmt="{:.1%}", column=2, short="in band", column_fmt="{:.0%}",
+        mean_in_summary=True)
+    arm_at_stop_fraction: float = metric(math.nan, label="arms on their stops (last 25%)", fmt="{:.1%}")
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+METRICS: dict[str, MetricInfo] = {f.name: f.metadata["metric"] for f in fields(EpisodeMetrics)}
+"""Every metric's ``MetricInfo``, by field name, in field order."""
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ import numpy as np
 
 from transport_env.compare import EpisodeRow, run_comparison, summary_table, write_report
 from transport_env.errors import ConfigError
+from transport_env.plots import plot_success
 from transport_env.scenarios import get_scenario
 
 
@@ -121,29 +122,6 @@ def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], ou
         parts.append(f"## {suite}\n\n{get_scenario(suite).description}\n")
         parts.append(summary_table(rows))
     (out / "report.md").write_text("\n".join(parts))
-    plot_success(results, policies, out / "success.png")
-
-
-def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    suites = list(results)
-    width = 0.8 / max(len(policies), 1)
-    x = np.arange(len(suites))
-    fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
-    for k, p in enumerate(policies):
-        rates = [k / n for k, n in (converged(results[suite], p) for suite in suites)]
-        ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=p)
-    ax.set_xticks(x, suites, rotation=30, ha="right")
-    ax.set_ylabel("episodes converged")
-    ax.set_ylim(0, 1.3)  # headroom for the legend above the bars
-    ax.set_yticks(np.linspace(0, 1, 6))
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper center", ncol=min(len(policies), 3))
-    ax.set_title("Success rate by suite (same seeds for every policy)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    rates = {suite: {p: k / n for p in policies for k, n in [converged(rows, p)]}
+             for suite, rows in results.items()}
+    plot_success(rates, policies, out / "success.png")
