@@ -86,7 +86,7 @@ is worth, measured, is in docs/controller.md):
   is kept: the robot and its share of the load have not changed. ``"off"`` keeps the
   roles of t = 0 (the paper, which treats one straight segment). On ``waypoints``
   (60 deg turns) roles fixed at t = 0 left arms on their stops after a turn.
-* ``adapt=False`` or a zero ``gamma``/``Gamma``: fixed parameters (the "fixed-gain"
+* ``adapt=False`` or a zero ``adaptation_rate``/``adaptation_gain``: fixed parameters (the "fixed-gain"
   baseline).
 """
 
@@ -106,7 +106,9 @@ BACKWARD_MODES = ("stabilised", "literal")
 FRICTION_MODES = ("measured", "reference")
 ROLE_RULES = ("paper", "arm_aware")
 REPLAN_MODES = ("off", "roles", "restart")
-_GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
+_GAIN_FIELDS = ("K", "adaptation_gain", "adaptation_rate", "parameterisation", "initial_factor")
+_GAIN_ALIASES = {"Gamma": "adaptation_gain", "gamma": "adaptation_rate"}
+"""The names these ``Gains`` fields had before, still accepted by ``for_env``."""
 
 _I = OBS_INDEX
 
@@ -129,7 +131,7 @@ class AdaptiveController:
         control_dt: control period, s; eq. (28) is integrated at this step.
         gains: a ``Gains`` set (default ``DEFAULT_GAINS``).
         backward: ``"stabilised"`` or ``"literal"`` (module docstring).
-        theta0: initial estimate ``Theta_hat(0)`` (length P); default
+        initial_estimate: ``Theta_hat(0)`` (length P); default
             ``gains.initial_factor * nominal``.
         nominal: the nominal ``RobotParams`` (default: from ``spec``).
         adapt: False freezes ``Theta_hat`` (same as zero adaptation gains).
@@ -143,7 +145,7 @@ class AdaptiveController:
     """
 
     def __init__(self, spec: RobotSpec, control_dt: float, gains: Gains | None = None,
-                 backward: str = "stabilised", theta0=None, nominal: RobotParams | None = None,
+                 backward: str = "stabilised", initial_estimate=None, nominal: RobotParams | None = None,
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
                  ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
@@ -179,23 +181,24 @@ class AdaptiveController:
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
-        nominal_theta = self.param.nominal()
-        self.theta0 = (np.asarray(theta0, dtype=float) if theta0 is not None
-                       else self.gains.initial_factor * nominal_theta)
-        if self.theta0.shape != (p,):
-            raise ValueError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
+        nominal_params = self.param.nominal()
+        self.initial_estimate = (np.asarray(initial_estimate, dtype=float) if initial_estimate is not None
+                                 else self.gains.initial_factor * nominal_params)
+        if self.initial_estimate.shape != (p,):
+            raise ValueError(f"initial_estimate must have {p} entries ({', '.join(self.param.names)})")
         self.K = np.asarray(self.gains.K, dtype=float)
-        if self.gains.Gamma is not None:
-            Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (p,)).copy()
+        if self.gains.adaptation_gain is not None:
+            gain = np.broadcast_to(np.asarray(self.gains.adaptation_gain, dtype=float), (p,)).copy()
         else:
-            Gamma = np.broadcast_to(np.asarray(self.gains.gamma, dtype=float), (p,)) * nominal_theta**2
-        self.Gamma = Gamma if adapt else np.zeros(p)
+            rate = np.broadcast_to(np.asarray(self.gains.adaptation_rate, dtype=float), (p,))
+            gain = rate * nominal_params**2
+        self.adaptation_gain = gain if adapt else np.zeros(p)
         self.bounds = None
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
             if not 0 <= lo < 1 < hi:
                 raise ValueError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
-            ends = np.stack([lo * nominal_theta, hi * nominal_theta])
+            ends = np.stack([lo * nominal_params, hi * nominal_params])
             self.bounds = (ends.min(axis=0), ends.max(axis=0))
         self.freeze_limit = (None if freeze_margin_deg is None
                              else spec.arm_limit - math.radians(freeze_margin_deg))
@@ -204,7 +207,7 @@ class AdaptiveController:
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
-        self._theta_hat: dict[str, np.ndarray] = {}
+        self._estimate: dict[str, np.ndarray] = {}
         self._sigma: dict[str, float] = {}
         self._steps: dict[str, int] = {}
         self._previous: dict[str, np.ndarray] = {}
@@ -218,28 +221,32 @@ class AdaptiveController:
 
         ``gains``: a ``Gains``, or a preset name from ``baselines.gains.GAIN_PRESETS``
         (``"default"``, ``"paper"``, ``"fixed"``). ``kwargs`` are constructor arguments or
-        ``Gains`` fields (``K``, ``gamma``, ``Gamma``, ``parameterisation``,
-        ``initial_factor``) that override ``gains``. The target speed is read from each
+        ``Gains`` fields (``K``, ``adaptation_rate``, ``adaptation_gain``,
+        ``parameterisation``, ``initial_factor``; ``gamma`` and ``Gamma`` are accepted as
+        their former names) that override ``gains``. The target speed is read from each
         observation at run time.
         """
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
                 raise ConfigError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
             gains = GAIN_PRESETS[gains]
+        for old, new in _GAIN_ALIASES.items():
+            if old in kwargs:
+                kwargs[new] = kwargs.pop(old)
         changes = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIN_FIELDS}
         gains = gains or DEFAULT_GAINS
         if changes:
-            if "Gamma" in changes and "gamma" not in changes:
-                changes["gamma"] = None
-            if "gamma" in changes and "Gamma" not in changes:
-                changes["Gamma"] = None
+            if "adaptation_gain" in changes and "adaptation_rate" not in changes:
+                changes["adaptation_rate"] = None
+            if "adaptation_rate" in changes and "adaptation_gain" not in changes:
+                changes["adaptation_gain"] = None
             gains = gains.replace(**changes)
         return cls(env.config.robot, env.config.control_dt, gains=gains, **kwargs)
 
     # ------------------------------------------------------------------ Policy
     def reset(self, seed: int | None = None) -> None:
         """Forget every robot's estimate, role and clock (the controller is deterministic)."""
-        self._theta_hat.clear()
+        self._estimate.clear()
         self._sigma.clear()
         self._steps.clear()
         self._previous.clear()
@@ -254,8 +261,8 @@ class AdaptiveController:
             return {}
         obs = np.asarray([observations[a] for a in agents], dtype=float)
         for a, o in zip(agents, obs, strict=True):
-            if a not in self._theta_hat:
-                self._theta_hat[a] = self.theta0.copy()
+            if a not in self._estimate:
+                self._estimate[a] = self.initial_estimate.copy()
                 self._sigma[a] = self._role_sign(o)
                 self._steps[a] = 0
                 self._heading_est[a] = _relative_heading(o)
@@ -265,23 +272,23 @@ class AdaptiveController:
                 if self.replan == "restart":
                     self._steps[a] = 0
             self._previous[a] = o
-        theta_hat = np.stack([self._theta_hat[a] for a in agents])
+        estimate = np.stack([self._estimate[a] for a in agents])
         sigma = np.array([self._sigma[a] for a in agents])
         elapsed = np.array([self._steps[a] * self.dt for a in agents])
-        u, theta_hat, log = self._step(obs, sigma, theta_hat, elapsed)
+        u, estimate, log = self._step(obs, sigma, estimate, elapsed)
         self._clock += 1
         out = {}
         for k, a in enumerate(agents):
-            self._theta_hat[a] = theta_hat[k]
+            self._estimate[a] = estimate[k]
             self._steps[a] += 1
             self.last[a] = {name: value[k] for name, value in log.items()}
             out[a] = u[k].astype(np.float32)
         return out
 
     # ------------------------------------------------------------------ inspection
-    def theta_hat(self, agent: str) -> np.ndarray:
+    def estimate(self, agent: str) -> np.ndarray:
         """The current estimate of ``agent`` (order ``parameter_names``)."""
-        return self._theta_hat[agent].copy()
+        return self._estimate[agent].copy()
 
     def role(self, agent: str) -> str:
         """``"pusher"`` or ``"puller"`` (chosen at the first ``act`` after ``reset``, and again
@@ -375,26 +382,26 @@ class AdaptiveController:
                             axis=1)
         return phi, q_dot, q_dot_r, q_ddot_r
 
-    def _step(self, obs, sigma, theta_hat, elapsed):
+    def _step(self, obs, sigma, estimate, elapsed):
         phi, q_dot, q_dot_r, q_ddot_r = self.references(obs, sigma, elapsed)
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        tau = -self.K * s + np.einsum("nij,nj->ni", Y, theta_hat) + y0
+        tau = -self.K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
         tau_star = motor_torques(tau, self.r, self.b)
         u = np.clip(tau_star / self.limits, -1.0, 1.0)
-        rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
+        rate = -self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)
         calibrated = self.adapt_until_s is not None and self._clock * self.dt >= self.adapt_until_s - 1e-9
         frozen = np.full(len(s), calibrated)
         if self.freeze_limit is not None:
             frozen |= np.abs(phi) > self.freeze_limit
         if self.freeze_on_saturation:
             frozen |= np.any(np.abs(tau_star) >= self.limits, axis=1)
-        theta_hat = theta_hat + self.dt * np.where(frozen[:, None], 0.0, rate)
+        estimate = estimate + self.dt * np.where(frozen[:, None], 0.0, rate)
         if self.bounds is not None:
-            theta_hat = np.clip(theta_hat, *self.bounds)
+            estimate = np.clip(estimate, *self.bounds)
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
-        return u, theta_hat, log
+        return u, estimate, log
 
 
 class FixedGainController(AdaptiveController):

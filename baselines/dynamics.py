@@ -89,11 +89,6 @@ from transport_env.scene import arm_inertia, core_inertia, wheel_inertia
 PARAM_NAMES: tuple[str, ...] = ("m_t", "I_t", "I_arm", "m_a_l_a", "f_xi", "f_theta", "f_phi")
 """Names of the entries of the full parameter vector ``Theta``, in order."""
 PARAM_INDEX = MappingProxyType({name: i for i, name in enumerate(PARAM_NAMES)})
-PARAM_UNITS = MappingProxyType({
-    "m_t": "kg", "I_t": "kg m^2", "I_arm": "kg m^2", "m_a_l_a": "kg m",
-    "f_xi": "N s/m", "f_theta": "N m s/rad", "f_phi": "N m s/rad",
-})
-
 PAPER_PARAM_NAMES: tuple[str, ...] = ("m_core", "I_core", "m_arm")
 """The paper's P = 3 parameters: core mass, core yaw inertia, arm mass."""
 
@@ -182,7 +177,7 @@ class RobotParams:
         return self.arm_damping
 
     @property
-    def theta(self) -> np.ndarray:
+    def vector(self) -> np.ndarray:
         """The full parameter vector ``Theta`` (order ``PARAM_NAMES``)."""
         return np.array([getattr(self, name) for name in PARAM_NAMES])
 
@@ -192,20 +187,11 @@ class RobotParams:
 
     # ------------------------------------------------------------ model terms
     def M(self, phi):
-        return mass_matrix(self.theta, phi)
-
-    def C(self, phi, q_dot):
-        return coriolis_matrix(self.theta, phi, q_dot)
-
-    def N(self, q_dot):
-        return friction(self.theta, q_dot)
-
-    def M_dot(self, phi, phi_dot):
-        return mass_matrix_rate(self.theta, phi, phi_dot)
+        return mass_matrix(self.vector, phi)
 
     def forward_dynamics(self, phi, q_dot, tau_q):
         """``q_ddot = M^{-1} (tau_q - C q_dot - N)`` for generalised torques ``tau_q``."""
-        return forward_dynamics(self.theta, phi, q_dot, tau_q)
+        return forward_dynamics(self.vector, phi, q_dot, tau_q)
 
 
 # -------------------------------------------------------------------- kinematics
@@ -238,14 +224,14 @@ def generalised_torques(tau_star, wheel_radius: float, half_track: float) -> np.
 
 
 # -------------------------------------------------------------------- model terms
-def _unpack(theta):
-    theta = np.asarray(theta, dtype=float)
-    return tuple(theta[..., i] for i in range(len(PARAM_NAMES)))
+def _unpack(params):
+    params = np.asarray(params, dtype=float)
+    return tuple(params[..., i] for i in range(len(PARAM_NAMES)))
 
 
-def mass_matrix(theta, phi) -> np.ndarray:
+def mass_matrix(params, phi) -> np.ndarray:
     """``M(phi)``, shape ``(..., 3, 3)``."""
-    m_t, i_t, i_arm, mla, *_ = _unpack(theta)
+    m_t, i_t, i_arm, mla, *_ = _unpack(params)
     phi = np.asarray(phi, dtype=float)
     s = mla * np.sin(phi)
     shape = np.broadcast_shapes(np.shape(s), np.shape(m_t))
@@ -259,18 +245,18 @@ def mass_matrix(theta, phi) -> np.ndarray:
     return M
 
 
-def mass_matrix_rate(theta, phi, phi_dot) -> np.ndarray:
+def mass_matrix_rate(params, phi, phi_dot) -> np.ndarray:
     """``M_dot = dM/dphi * phi_dot``, shape ``(..., 3, 3)``."""
-    _, _, _, mla, *_ = _unpack(theta)
+    _, _, _, mla, *_ = _unpack(params)
     c = mla * np.cos(phi) * phi_dot
     Md = np.zeros((*np.shape(c), 3, 3))
     Md[..., 0, 1] = Md[..., 1, 0] = Md[..., 0, 2] = Md[..., 2, 0] = -c
     return Md
 
 
-def coriolis_matrix(theta, phi, q_dot) -> np.ndarray:
+def coriolis_matrix(params, phi, q_dot) -> np.ndarray:
     """``C(phi, q_dot)`` with ``M_dot - 2 C`` skew-symmetric, shape ``(..., 3, 3)``."""
-    _, _, _, mla, *_ = _unpack(theta)
+    _, _, _, mla, *_ = _unpack(params)
     q_dot = np.asarray(q_dot, dtype=float)
     c = mla * np.cos(phi)
     th_d, ph_d = q_dot[..., 1], q_dot[..., 2]
@@ -280,20 +266,20 @@ def coriolis_matrix(theta, phi, q_dot) -> np.ndarray:
     return C
 
 
-def friction(theta, q_dot) -> np.ndarray:
+def friction(params, q_dot) -> np.ndarray:
     """``N(q_dot)``: joint viscous friction in ``q`` coordinates, shape ``(..., 3)``."""
-    *_, f_xi, f_th, f_ph = _unpack(theta)
+    *_, f_xi, f_th, f_ph = _unpack(params)
     q_dot = np.asarray(q_dot, dtype=float)
     return np.stack([f_xi * q_dot[..., 0], f_th * q_dot[..., 1], f_ph * q_dot[..., 2]], axis=-1)
 
 
-def forward_dynamics(theta, phi, q_dot, tau_q) -> np.ndarray:
+def forward_dynamics(params, phi, q_dot, tau_q) -> np.ndarray:
     """``q_ddot = M^{-1} (tau_q - C q_dot - N(q_dot))`` (free robot, no grasp force)."""
     q_dot = np.asarray(q_dot, dtype=float)
     rhs = (np.asarray(tau_q, dtype=float)
-           - np.einsum("...ij,...j->...i", coriolis_matrix(theta, phi, q_dot), q_dot)
-           - friction(theta, q_dot))
-    return np.linalg.solve(mass_matrix(theta, phi), rhs[..., None])[..., 0]
+           - np.einsum("...ij,...j->...i", coriolis_matrix(params, phi, q_dot), q_dot)
+           - friction(params, q_dot))
+    return np.linalg.solve(mass_matrix(params, phi), rhs[..., None])[..., 0]
 
 
 def regressor(phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction=None) -> np.ndarray:
@@ -367,7 +353,7 @@ class FullParameterisation(Parameterisation):
         self.params = params
 
     def nominal(self) -> np.ndarray:
-        return self.params.theta
+        return self.params.vector
 
     def regressor(self, phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction=None):
         Y = regressor(phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction)
@@ -396,7 +382,7 @@ class PaperParameterisation(Parameterisation):
         A[i["I_arm"], 2] = p.arm_inertia_com / p.arm_mass + p.arm_com**2
         A[i["m_a_l_a"], 2] = p.arm_com
         self.A = A
-        self.known = p.theta - A @ self.nominal()
+        self.known = p.vector - A @ self.nominal()
 
     def nominal(self) -> np.ndarray:
         p = self.params

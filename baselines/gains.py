@@ -4,11 +4,11 @@
 ``q`` coordinates (N s/m, N m s/rad, N m s/rad). The adaptation gain ``Gamma`` of eq. (28)
 is given one of two ways:
 
-* ``Gamma``: the diagonal of ``Gamma`` itself, one entry per parameter. This is how the
-  paper states its gains.
-* ``gamma``: relative rates, one per parameter (or one for all), in 1/J. The controller
-  then uses ``Gamma_jj = gamma_j * Theta_nominal_j**2``. With that scaling
-  ``d(Theta_hat_j / Theta_nominal_j)/dt = -gamma_j * (Theta_nominal_j Y_j) . s``: every
+* ``adaptation_gain``: the diagonal of ``Gamma`` itself, one entry per parameter. This is
+  how the paper states its gains.
+* ``adaptation_rate``: relative rates ``rho``, one per parameter (or one for all), in 1/J.
+  The controller then uses ``Gamma_jj = rho_j * Theta_nominal_j**2``. With that scaling
+  ``d(Theta_hat_j / Theta_nominal_j)/dt = -rho_j * (Theta_nominal_j Y_j) . s``: every
   parameter's *relative* change is driven by the power its own term would do on the
   manifold error, whatever its units and magnitude. Masses near 1 kg and inertias near
   1e-3 kg m^2 then adapt at comparable relative rates (docs/design.md trap 5); a single
@@ -27,10 +27,12 @@ class Gains:
 
     Attributes:
         K: ``(K_xi, K_theta, K_phi)``, positive.
-        Gamma: absolute adaptation gains, one per parameter, or None.
-        gamma: relative adaptation rates (1/J), one per parameter or a single number
-            for all, or None. Exactly one of ``Gamma`` and ``gamma`` is given; all
-            zeros (``gamma=0``) switches adaptation off (a fixed-parameter controller).
+        adaptation_gain: the paper's ``Gamma``: absolute adaptation gains, one per
+            parameter, or None.
+        adaptation_rate: relative adaptation rates (1/J), one per parameter or a single
+            number for all, or None. Exactly one of ``adaptation_gain`` and
+            ``adaptation_rate`` is given; all zeros (``adaptation_rate=0``) switches
+            adaptation off (a fixed-parameter controller).
         parameterisation: ``"full"`` (P = 7) or ``"paper"`` (P = 3); see
             ``baselines.dynamics``.
         initial_factor: ``Theta_hat(0) = initial_factor * Theta_nominal`` unless the
@@ -38,17 +40,17 @@ class Gains:
     """
 
     K: tuple[float, float, float]
-    Gamma: tuple[float, ...] | None = None
-    gamma: float | tuple[float, ...] | None = None
+    adaptation_gain: tuple[float, ...] | None = None
+    adaptation_rate: float | tuple[float, ...] | None = None
     parameterisation: str = "full"
     initial_factor: float = 1.5
 
     def __post_init__(self) -> None:
         if len(self.K) != 3 or not all(math.isfinite(k) and k > 0 for k in self.K):
             raise ValueError(f"K must be 3 positive numbers, got {self.K!r}")
-        if (self.Gamma is None) == (self.gamma is None):
-            raise ValueError("give exactly one of Gamma (absolute) and gamma (relative)")
-        values = self.Gamma if self.Gamma is not None else self.gamma
+        if (self.adaptation_gain is None) == (self.adaptation_rate is None):
+            raise ValueError("give exactly one of adaptation_gain (absolute) and adaptation_rate (relative)")
+        values = self.adaptation_gain if self.adaptation_gain is not None else self.adaptation_rate
         values = (values,) if isinstance(values, (int, float)) else tuple(values)
         if not all(math.isfinite(g) and g >= 0 for g in values):
             raise ValueError(f"adaptation gains must be finite and >= 0, got {values!r}")
@@ -63,13 +65,14 @@ class Gains:
         return replace(self, **changes)
 
 
-PAPER_GAINS = Gains(K=(0.002, 0.006, 0.01), Gamma=(0.3, 0.5, 0.2), parameterisation="paper")
+PAPER_GAINS = Gains(K=(0.002, 0.006, 0.01), adaptation_gain=(0.3, 0.5, 0.2),
+                    parameterisation="paper")
 """The paper's gains (sec. VI): ``K = diag(0.002, 0.006, 0.01)``, ``Gamma = diag(0.3, 0.5,
 0.2)`` on its P = 3 parameters (core mass, core inertia, arm mass). They were chosen for
 the Webots Pheeno; what they do on this robot is in docs/controller.md."""
 
-DEFAULT_GAINS = Gains(K=(3.0, 0.3, 0.02), gamma=30.0, parameterisation="full")
-"""Tuned defaults: ``K = diag(3, 0.3, 0.02)``, relative ``gamma = 30 /J`` on all seven
+DEFAULT_GAINS = Gains(K=(3.0, 0.3, 0.02), adaptation_rate=30.0, parameterisation="full")
+"""Tuned defaults: ``K = diag(3, 0.3, 0.02)``, relative ``adaptation_rate = 30 /J`` on all seven
 parameters, ``Theta_hat(0) = 1.5 x nominal``.
 
 Chosen by sweeps on the paper scenario's layouts; the sweep, its counts and the reasons
@@ -77,12 +80,12 @@ behind each value are in docs/controller.md. ``K_xi`` must exceed ``0.5 f_xi`` (
 friction estimate feeds back ``+0.5 f_xi xi_dot``), and ``K_theta dt / (I_t + I_arm)``
 must stay below 2 at ``dt = 10 ms``."""
 
-FIXED_GAINS = DEFAULT_GAINS.replace(gamma=0.0, initial_factor=1.0)
+FIXED_GAINS = DEFAULT_GAINS.replace(adaptation_rate=0.0, initial_factor=1.0)
 """The default ``K`` with adaptation off and the exact nominal parameters: a fixed,
 model-based controller. (Adaptation off with the default 1.5 x initial estimate is
 unstable: the over-estimated friction feeds back faster than ``K_xi`` damps.)"""
 
-NO_ADAPT_GAINS = DEFAULT_GAINS.replace(gamma=0.0)
+NO_ADAPT_GAINS = DEFAULT_GAINS.replace(adaptation_rate=0.0)
 """The ablation of the adaptation law alone: the default ``K`` and the same 1.5 x initial
 estimate, with ``Gamma = 0``."""
 

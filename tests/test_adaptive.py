@@ -95,7 +95,7 @@ def test_each_robot_uses_only_its_own_observation():
             else:
                 batch = {"robot_0": o, **{a: -v for a, v in others.items()}} if k % 2 else {"robot_0": o}
             out.append(ctrl.act(batch)["robot_0"])
-        runs.append((np.array(out), ctrl.theta_hat("robot_0")))
+        runs.append((np.array(out), ctrl.estimate("robot_0")))
     for actions, theta in runs[1:]:
         np.testing.assert_array_equal(actions, runs[0][0])
         np.testing.assert_array_equal(theta, runs[0][1])
@@ -104,7 +104,7 @@ def test_each_robot_uses_only_its_own_observation():
 def test_control_law_matches_eq_27_with_transpose_torque_map():
     """tau = -K s + Y Theta_hat, tau* = T^T tau, normalised and clipped (no ramp, step 0)."""
     spec = TransportConfig().robot
-    gains = Gains(K=(3.0, 0.3, 0.02), gamma=0.0, initial_factor=1.3)
+    gains = Gains(K=(3.0, 0.3, 0.02), adaptation_rate=0.0, initial_factor=1.3)
     ctrl = AdaptiveController(spec, 0.01, gains=gains, ramp_s=0.0, friction="measured")
     theta, yaw_rate, speed, phi, phi_rate, v = 0.4, 0.2, 0.05, -0.3, 0.1, 0.2
     u = ctrl.act({"a": _obs(theta, yaw_rate, speed, phi, phi_rate, v)})["a"]
@@ -118,7 +118,7 @@ def test_control_law_matches_eq_27_with_transpose_torque_map():
     B_dot = (math.cos(theta) * yaw_rate * math.cos(phi)
              + math.sin(theta) * math.sin(phi) * phi_rate) / math.cos(phi) ** 2
     q_ddot_r = np.array([v * A_dot, -v * B_dot / l, 0.0])
-    theta_hat = 1.3 * RobotParams.from_spec(spec).theta
+    theta_hat = 1.3 * RobotParams.from_spec(spec).vector
     tau = -np.array(gains.K) * (q_dot - q_dot_r) + regressor(phi, q_dot, q_dot_r, q_ddot_r) @ theta_hat
     tau_star = motor_torques(tau, spec.wheel_radius, spec.half_track)
     limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
@@ -131,29 +131,31 @@ def test_adaptation_law_and_switches():
     obs = [_random_obs(rng) for _ in range(20)]
     common = dict(bounds=None, freeze_margin_deg=None, freeze_on_saturation=False)
     on = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS, **common)
-    off = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS.replace(gamma=0.0), **common)
+    off = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS.replace(adaptation_rate=0.0), **common)
     frozen = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS, adapt=False, **common)
-    theta0 = on.theta0.copy()
-    np.testing.assert_allclose(theta0, DEFAULT_GAINS.initial_factor * RobotParams.from_spec(spec).theta)
+    estimate0 = on.initial_estimate.copy()
+    np.testing.assert_allclose(estimate0, DEFAULT_GAINS.initial_factor * RobotParams.from_spec(spec).vector)
     # One step of eq. (28) by hand.
     on.act({"a": obs[0]})
     last = on.last["a"]
     phi = float(obs[0][OBS_INDEX["arm_angle"]])
     q_dot = np.array([obs[0][OBS_INDEX[k]] for k in ("forward_speed", "yaw_rate", "arm_rate")], dtype=float)
     Y = regressor(phi, q_dot, last["q_dot_r"], last["q_ddot_r"])
-    np.testing.assert_allclose(on.theta_hat("a"), theta0 - 0.01 * on.Gamma * (Y.T @ last["s"]), rtol=1e-9)
+    np.testing.assert_allclose(on.estimate("a"), estimate0 - 0.01 * on.adaptation_gain * (Y.T @ last["s"]),
+                               rtol=1e-9)
     for o in obs[1:]:
         on.act({"a": o})
         off.act({"a": o})
         frozen.act({"a": o})
-    assert not np.allclose(on.theta_hat("a"), theta0)
-    np.testing.assert_array_equal(off.theta_hat("a"), theta0)
-    np.testing.assert_array_equal(frozen.theta_hat("a"), theta0)
+    assert not np.allclose(on.estimate("a"), estimate0)
+    np.testing.assert_array_equal(off.estimate("a"), estimate0)
+    np.testing.assert_array_equal(frozen.estimate("a"), estimate0)
     # Relative gains are scaled by each parameter's nominal magnitude squared.
-    np.testing.assert_allclose(on.Gamma, DEFAULT_GAINS.gamma * RobotParams.from_spec(spec).theta ** 2)
+    nominal = RobotParams.from_spec(spec).vector
+    np.testing.assert_allclose(on.adaptation_gain, DEFAULT_GAINS.adaptation_rate * nominal**2)
     on.reset()
     on.act({"a": obs[0]})
-    assert on.theta_hat("a").shape == theta0.shape  # fresh estimate after reset
+    assert on.estimate("a").shape == estimate0.shape  # fresh estimate after reset
 
 
 def test_calibrated_controller_adapts_then_holds_its_estimate():
@@ -167,13 +169,13 @@ def test_calibrated_controller_adapts_then_holds_its_estimate():
         calibrated.act({"a": o})
         adaptive.act({"a": o})
         if k == 9:  # ten steps of 10 ms: the calibration is over
-            held = calibrated.theta_hat("a")
-            np.testing.assert_array_equal(held, adaptive.theta_hat("a"))
-    np.testing.assert_array_equal(calibrated.theta_hat("a"), held)
-    assert not np.allclose(adaptive.theta_hat("a"), held)
+            held = calibrated.estimate("a")
+            np.testing.assert_array_equal(held, adaptive.estimate("a"))
+    np.testing.assert_array_equal(calibrated.estimate("a"), held)
+    assert not np.allclose(adaptive.estimate("a"), held)
     calibrated.reset()
     calibrated.act({"a": obs[0]})
-    assert not np.array_equal(calibrated.theta_hat("a"), calibrated.theta0)  # adapts again
+    assert not np.array_equal(calibrated.estimate("a"), calibrated.initial_estimate)  # adapts again
     with pytest.raises(ValueError, match="adapt_until_s"):
         AdaptiveController(spec, 0.01, adapt_until_s=-1.0)
 
@@ -225,8 +227,8 @@ def test_replans_roles_when_the_target_moves_and_only_then():
     ctrl.act({"p": _obs(theta=2.6 - 1.0, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
     ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
     assert ctrl.role("p") == "puller" and ctrl._steps["p"] > 100
-    # Give p an estimate far from theta0, to see that a replan keeps it.
-    ctrl._theta_hat["p"] = 3.0 * ctrl.theta0
+    # Give p an estimate far from estimate0, to see that a replan keeps it.
+    ctrl._estimate["p"] = 3.0 * ctrl.initial_estimate
     # A target turned by 180 deg, seen for 3 steps: both now face it, so both push, and
     # their clocks (the ramp) restart.
     turned = {"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi, yaw_rate=0.0)}
@@ -235,7 +237,7 @@ def test_replans_roles_when_the_target_moves_and_only_then():
     assert ctrl.role("p") == "pusher" and ctrl.role("q") == "pusher"
     assert ctrl._steps["p"] == ctrl._steps["q"] == 1
     assert ctrl.last["p"]["q_dot_r"][0] == pytest.approx(0.0, abs=1e-12)
-    assert np.allclose(ctrl.theta_hat("p"), 3.0 * ctrl.theta0, rtol=0.02)
+    assert np.allclose(ctrl.estimate("p"), 3.0 * ctrl.initial_estimate, rtol=0.02)
     # A new target speed is a new leg at once.
     for _ in range(5):
         ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi)})
@@ -271,23 +273,23 @@ def test_replanning_ignores_heading_noise(noise_scale):
 
 def test_gain_presets():
     assert PAPER_GAINS.K == (0.002, 0.006, 0.01)
-    assert PAPER_GAINS.Gamma == (0.3, 0.5, 0.2)
+    assert PAPER_GAINS.adaptation_gain == (0.3, 0.5, 0.2)
     assert PAPER_GAINS.parameterisation == "paper"
     ctrl = AdaptiveController(TransportConfig().robot, 0.01, gains=PAPER_GAINS)
     assert ctrl.parameter_names == ("m_core", "I_core", "m_arm")
-    np.testing.assert_allclose(ctrl.Gamma, [0.3, 0.5, 0.2])
+    np.testing.assert_allclose(ctrl.adaptation_gain, [0.3, 0.5, 0.2])
     with pytest.raises(ValueError):
         Gains(K=(1.0, 1.0, 1.0))
     with pytest.raises(ValueError):
-        Gains(K=(1.0, -1.0, 1.0), gamma=1.0)
+        Gains(K=(1.0, -1.0, 1.0), adaptation_rate=1.0)
     with pytest.raises(ValueError):
         AdaptiveController(TransportConfig().robot, 0.01, backward="sideways")
     # Preset names (the CLI's ``adaptive:NAME``).
     env = _stub_env(TransportConfig())
     assert AdaptiveController.for_env(env, "paper").gains == PAPER_GAINS
     fixed = AdaptiveController.for_env(env, "fixed")
-    assert np.all(fixed.Gamma == 0)
-    np.testing.assert_allclose(fixed.theta0, fixed.param.nominal())
+    assert np.all(fixed.adaptation_gain == 0)
+    np.testing.assert_allclose(fixed.initial_estimate, fixed.param.nominal())
     with pytest.raises(ValueError):
         AdaptiveController.for_env(env, "fast")
 

@@ -28,7 +28,7 @@ def test_parallel_run_equals_serial_run(tmp_path):
 
 def test_compare_writes_csv_summary_and_plots(tmp_path):
     out = tmp_path / "out"
-    assert main(["compare", "--policies", "zero,naive", "--suite", _scenario(tmp_path),
+    assert main(["compare", "--policies", "zero,naive", "--scenario", _scenario(tmp_path),
                  "--episodes", "2", "--out", str(out), "--no-progress"]) == 0
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert [(r["policy"], r["seed"]) for r in rows] == [("zero", "0"), ("zero", "1"),
@@ -62,8 +62,16 @@ def test_report_rejects_bad_suites():
     from transport_env.report import parse_suites
 
     assert [s.episodes for s in parse_suites("paper:3,heavy:1")] == [3, 1]
-    for bad, match in (("paper", "SUITE:EPISODES"), ("paper:0", "episodes"), ("paper:x", "episodes"),
+    for bad, match in (("paper", "SCENARIO:EPISODES"), ("paper:0", "episodes"), ("paper:x", "episodes"),
                        ("nowhere:2", "nowhere"), ("paper:2,heavy:1,paper:3", "second time"),
                        ("missing.json:1", "does not exist")):
         with pytest.raises(ConfigError, match=match):
             parse_suites(bad)
+
+
+def test_the_former_flags_suite_and_suites_still_work():
+    from transport_env.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["compare", "--policies", "zero", "--suite", "paper"]).scenario == "paper"
+    assert parser.parse_args(["report", "--policies", "zero", "--suites", "paper:1"]).scenarios == "paper:1"

@@ -104,8 +104,8 @@ def _q_ddot(phys: TransportPhysics) -> np.ndarray:
 def test_parameters_from_spec(free_robot):
     spec = free_robot.config.robot
     p = RobotParams.from_spec(spec)
-    assert p.theta.shape == (len(PARAM_NAMES),)
-    assert np.all(p.theta > 0)
+    assert p.vector.shape == (len(PARAM_NAMES),)
+    assert np.all(p.vector > 0)
     # Total mass plus the wheels' spin inertia seen through rolling.
     assert p.m_t > spec.total_mass
     assert p.I_arm == pytest.approx(spec.arm_mass * spec.arm_length**2 / 3)  # uniform rod
@@ -238,21 +238,21 @@ def _random_state(rng, n):
 
 def test_regressor_reproduces_model():
     params = RobotParams.from_spec(TransportConfig().robot)
-    theta = params.theta
+    vector = params.vector
     rng = np.random.default_rng(3)
     phi, q_dot, q_dot_r, q_ddot_r = _random_state(rng, 200)
-    expected = (np.einsum("nij,nj->ni", mass_matrix(theta, phi), q_ddot_r)
-                + np.einsum("nij,nj->ni", coriolis_matrix(theta, phi, q_dot), q_dot_r)
-                + friction(theta, q_dot))
+    expected = (np.einsum("nij,nj->ni", mass_matrix(vector, phi), q_ddot_r)
+                + np.einsum("nij,nj->ni", coriolis_matrix(vector, phi, q_dot), q_dot_r)
+                + friction(vector, q_dot))
     Y = regressor(phi, q_dot, q_dot_r, q_ddot_r)
     assert Y.shape == (200, 3, len(PARAM_NAMES))
-    np.testing.assert_allclose(Y @ theta, expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Y @ vector, expected, rtol=1e-12, atol=1e-12)
     # Friction along another velocity (the Slotine-Li form) changes only N.
     Y_ref = regressor(phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction=q_dot_r)
-    np.testing.assert_allclose(Y_ref @ theta, expected - friction(theta, q_dot) + friction(theta, q_dot_r),
+    np.testing.assert_allclose(Y_ref @ vector, expected - friction(vector, q_dot) + friction(vector, q_dot_r),
                                rtol=1e-12, atol=1e-12)
     # Arbitrary parameter vectors too: Y does not depend on Theta.
-    other = theta * rng.uniform(0.2, 5.0, theta.shape)
+    other = vector * rng.uniform(0.2, 5.0, vector.shape)
     expected_other = (np.einsum("nij,nj->ni", mass_matrix(other, phi), q_ddot_r)
                       + np.einsum("nij,nj->ni", coriolis_matrix(other, phi, q_dot), q_dot_r)
                       + friction(other, q_dot))
@@ -276,17 +276,17 @@ def test_paper_parameterisation_reproduces_model():
 
 
 def test_mdot_minus_2c_is_skew_symmetric():
-    theta = RobotParams.from_spec(TransportConfig().robot).theta
+    vector = RobotParams.from_spec(TransportConfig().robot).vector
     rng = np.random.default_rng(5)
     phi, q_dot, *_ = _random_state(rng, 200)
-    Md = mass_matrix_rate(theta, phi, q_dot[:, 2])
-    C = coriolis_matrix(theta, phi, q_dot)
+    Md = mass_matrix_rate(vector, phi, q_dot[:, 2])
+    C = coriolis_matrix(vector, phi, q_dot)
     W = Md - 2 * C
     np.testing.assert_allclose(W, -np.swapaxes(W, -1, -2), atol=1e-14)
     # M_dot really is dM/dt along phi_dot.
     h = 1e-7
     step = h * q_dot[:, 2]
-    numeric = (mass_matrix(theta, phi + step) - mass_matrix(theta, phi - step)) / (2 * h)
+    numeric = (mass_matrix(vector, phi + step) - mass_matrix(vector, phi - step)) / (2 * h)
     np.testing.assert_allclose(Md, numeric, atol=1e-9)
 
 

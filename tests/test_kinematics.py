@@ -21,7 +21,8 @@ def test_free_robot_follows_wheel_kinematics(right, left):
     for k in range(300):
         env.step(action)
         if k >= 100:  # past the start-up transient
-            heading, yaw_rate, forward, *_ = phys.proprioception()
+            own = phys.proprioception()
+            yaw_rate, forward = own.yaw_rate, own.forward_speed
             w_r, w_l = phys.wheel_rates()[0]
             speed.append(forward[0])
             yaw.append(yaw_rate[0])

@@ -30,7 +30,7 @@ def _steady_speed(c_rr: float) -> tuple[float, float, RobotSpec]:
     controls[:, :2] = WHEEL_COMMAND
     physics.set_controls(controls)
     physics.step(SETTLE_STEPS)
-    _, _, speed, _, _, _ = physics.proprioception()
+    speed = physics.proprioception().forward_speed
     load = physics.wheel_normal_forces()[0].sum()
     return abs(float(speed[0])), float(load), spec
 
@@ -75,7 +75,7 @@ def test_a_parked_robot_stays_parked():
                                                robot=RobotSpec(wheel_rolling_resistance=0.2)))
     physics.reset(_layout(physics))
     physics.step(500)
-    _, _, speed, _, _, _ = physics.proprioception()
+    speed = physics.proprioception().forward_speed
     assert np.abs(speed).max() < 1e-4
 
 

@@ -5,19 +5,14 @@
     >>> obs, infos = env.reset(seed=0)
 """
 
-from transport_env.rendering import select_gl_backend
+from pettingzoo.utils.conversions import parallel_to_aec
 
-# Must run before mujoco is first imported: MuJoCo reads MUJOCO_GL at import time.
-select_gl_backend()
-
-from pettingzoo.utils.conversions import parallel_to_aec  # noqa: E402
-
-from transport_env.config import Placement, RewardWeights, TransportConfig  # noqa: E402
-from transport_env.env import ACTION_FIELDS, GlobalState, TransportEnv, state_fields  # noqa: E402
-from transport_env.errors import ActionError, ConfigError  # noqa: E402
-from transport_env.observation import OBS_FIELDS, OBS_INDEX, obs_field  # noqa: E402
-from transport_env.policy import Policy  # noqa: E402
-from transport_env.robot import RobotSpec  # noqa: E402
+from transport_env.config import Placement, RewardWeights, TransportConfig
+from transport_env.env import ACTION_FIELDS, GlobalState, TransportEnv, state_fields
+from transport_env.errors import ActionError, ConfigError
+from transport_env.observation import OBS_FIELDS, OBS_INDEX, obs_field
+from transport_env.policy import Policy
+from transport_env.robot import RobotSpec
 
 __version__ = "0.1.0"
 

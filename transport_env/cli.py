@@ -155,11 +155,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     policies = [p for p in args.policies.split(",") if p]
     seeds = list(range(args.seed, args.seed + args.episodes))
-    rows, trajectories = run_comparison(policies, args.suite, seeds, workers=args.workers,
+    rows, trajectories = run_comparison(policies, args.scenario, seeds, workers=args.workers,
                                         progress=not args.no_progress, trajectory_seed=args.seed)
-    command = (f"transport compare --policies {args.policies} --suite {args.suite} "
+    command = (f"transport compare --policies {args.policies} --scenario {args.scenario} "
                f"--episodes {args.episodes} --seed {args.seed} --out {args.out}")
-    write_report(rows, trajectories, args.suite, args.seed, Path(args.out), command)
+    write_report(rows, trajectories, args.scenario, args.seed, Path(args.out), command)
     print(summary_table(rows))
     print(f"wrote {args.out}/results.csv, summary.md, metrics.png, trajectories.png")
     return 0
@@ -169,10 +169,10 @@ def cmd_report(args: argparse.Namespace) -> int:
     from transport_env.report import REPORT_SUITES, parse_suites, run_report, success_table
 
     policies = [p for p in args.policies.split(",") if p]
-    suites = parse_suites(args.suites) if args.suites else REPORT_SUITES
+    suites = parse_suites(args.scenarios) if args.scenarios else REPORT_SUITES
     command = f"transport report --policies {args.policies} --seed {args.seed} --out {args.out}"
-    if args.suites:
-        command += f" --suites {args.suites}"
+    if args.scenarios:
+        command += f" --scenarios {args.scenarios}"
     results = run_report(policies, suites, Path(args.out), seed=args.seed, workers=args.workers,
                          progress=not args.no_progress, command=command)
     print(success_table(results, policies))
@@ -216,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("scenarios", help="list the named scenarios and suites")
+    p = sub.add_parser("scenarios", help="list the named scenarios")
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("demo", help="the paper's scenario under the adaptive controller, with figures")
@@ -239,7 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
     p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
                    "transport evaluate")
-    p.add_argument("--suite", required=True, help="scenario or suite name, or JSON file")
+    # --suite: the flag's former name, still accepted
+    p.add_argument("--scenario", "--suite", dest="scenario", required=True,
+                   help="scenario name (transport scenarios) or JSON file")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="compare_out", help="output folder")
@@ -250,7 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
     p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
                    "transport evaluate")
-    p.add_argument("--suites", help="SUITE:EPISODES,... (default: the report's suites, "
+    # --suites: the flag's former name, still accepted
+    p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: the "
+                   "report's scenarios, "
                    "transport_env.report.REPORT_SUITES)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="report_out", help="output folder")

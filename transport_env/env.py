@@ -16,7 +16,7 @@ from transport_env.config import TransportConfig
 from transport_env.errors import ActionError
 from transport_env.layout import Layout, make_layout
 from transport_env.observation import build_observations, observation_space
-from transport_env.physics import TransportPhysics
+from transport_env.physics import Proprioception, TransportPhysics
 
 RANDOM_LAYOUT_TRIES = 100
 """A random layout is redrawn until no two robots touch, at most this often."""
@@ -252,7 +252,7 @@ class TransportEnv(ParallelEnv):
         # Derived constants of the hot path, computed once.
         self._frame_skip = config.frame_skip
         self._max_steps = config.max_steps
-        self._target_speed, self._gamma = config.target_at(0.0)
+        self._target_speed, self._target_heading = config.target_at(0.0)
         self._events = bool(config.motor_failures or config.mass_change)
         if config.mass_change is not None:
             body = self.physics.payload_body
@@ -287,7 +287,7 @@ class TransportEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._place_robots()
-        self._target_speed, self._gamma = self.config.target_at(0.0)
+        self._target_speed, self._target_heading = self.config.target_at(0.0)
         if self.config.mass_change is not None:  # undo a change made last episode
             self._set_payload_mass_factor(1.0)
         self.agents = list(self.possible_agents)
@@ -309,7 +309,7 @@ class TransportEnv(ParallelEnv):
         phys.step(self._frame_skip)
         self._step_count += 1
         if self.config.schedule is not None:
-            self._target_speed, self._gamma = self.config.target_at(phys.data.time)
+            self._target_speed, self._target_heading = self.config.target_at(phys.data.time)
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
@@ -318,7 +318,7 @@ class TransportEnv(ParallelEnv):
             finite,
             max_abs_velocity=float(np.abs(phys.data.qvel).max()) if finite else math.inf,
             new_bad_acc_warnings=bad_acc - self._bad_acc,
-            min_uprightness=float(proprio[5].min()) if finite else -1.0,
+            min_uprightness=float(proprio.uprightness.min()) if finite else -1.0,
             payload_height_drop=phys.payload_drop() if finite else 0.0,
             tip_cos=self._tip_cos,
             payload_drop_limit=self._drop_limit,
@@ -329,7 +329,7 @@ class TransportEnv(ParallelEnv):
             terms = dict.fromkeys(task.REWARD_TERMS, 0.0)
         else:
             obs = self._observe(proprio)
-            terms = self._reward_terms(act, proprio[3])
+            terms = self._reward_terms(act, proprio.arm_angle)
         self._last_act = act
         reward = task.sum_terms(terms)
         terminated = reason is not None
@@ -394,8 +394,8 @@ class TransportEnv(ParallelEnv):
 
     @property
     def target_heading(self) -> float:
-        """gamma, rad: the direction every robot is told to transport along, now."""
-        return self._gamma
+        """The direction every robot is told to transport along, now, rad (the paper's gamma)."""
+        return self._target_heading
 
     @property
     def target_speed(self) -> float:
@@ -435,14 +435,14 @@ class TransportEnv(ParallelEnv):
         # All agents live and finish together, so agents == possible_agents here.
         return dict(zip(self.agents, obs, strict=True))
 
-    def _observe(self, proprio: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
-        heading, yaw_rate, speed, arm, arm_rate, _ = proprio or self.physics.proprioception()
+    def _observe(self, proprio: Proprioception | None = None) -> np.ndarray:
+        own = proprio if proprio is not None else self.physics.proprioception()
         obs = build_observations(
-            heading_rel=heading - self.target_heading,
-            yaw_rate=yaw_rate,
-            forward_speed=speed,
-            arm_angle=arm,
-            arm_rate=arm_rate,
+            heading_rel=own.heading - self.target_heading,
+            yaw_rate=own.yaw_rate,
+            forward_speed=own.forward_speed,
+            arm_angle=own.arm_angle,
+            arm_rate=own.arm_rate,
             target_speed=self.target_speed,
             space=self._obs_space,
             noise_scale=self.config.obs_noise,
@@ -458,7 +458,7 @@ class TransportEnv(ParallelEnv):
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
-            motion, self._target_speed, self._gamma, act, arm_angles,
+            motion, self._target_speed, self._target_heading, act, arm_angles,
             self._arm_limit, self.config.reward, previous_actions=self._last_act,
         )
 

@@ -55,13 +55,13 @@ def run_episode(
         if reason is not None:
             break
         gs = env.global_state()
-        _, _, speed, arm, _, _ = env.physics.proprioception()
+        own = env.physics.proprioception()
         for key, value in (
             ("time", gs.time_s), ("payload_position", gs.payload_position),
             ("payload_velocity", gs.payload_velocity), ("payload_yaw", gs.payload_yaw),
             ("payload_yaw_rate", gs.payload_yaw_rate), ("robot_positions", gs.robot_positions),
-            ("robot_headings", gs.robot_headings), ("forward_speeds", speed.copy()),
-            ("arm_angles", arm.copy()), ("grasp_forces", gs.grasp_forces),
+            ("robot_headings", gs.robot_headings), ("forward_speeds", own.forward_speed.copy()),
+            ("arm_angles", own.arm_angle.copy()), ("grasp_forces", gs.grasp_forces),
             ("actions", np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents])),
             ("target_speeds", env.target_speed), ("target_headings", env.target_heading),
         ):

@@ -1,18 +1,18 @@
 """Control-theory metrics of one recorded episode.
 
-Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
+Definitions (``v`` is the payload CoM velocity, the target direction is the one in force):
     converged / convergence_time_s: the earliest time from which, to the episode's
         end, |v| stays within ``SPEED_TOLERANCE`` of v_des and the direction of v
-        within ``DIRECTION_TOLERANCE_DEG`` of gamma.
+        within ``DIRECTION_TOLERANCE_DEG`` of the target direction.
     speed_error_rel: mean of | |v| - v_des | / v_des over the last ``STEADY_FRACTION``
         of the episode.
-    heading_error_deg: mean |angle(v) - gamma| over the same window.
+    heading_error_deg: mean |angle(v) - target direction| over the same window.
     in_band_fraction: the share of that window in which both tolerances hold. Separates
         a payload that settled (1.0) from one that hovers at the tolerances and counts
         as converged only because its last excursion happened early enough.
     yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
     lateral_drift_m: distance of the payload CoM from the desired line (through its
-        start point, along the final gamma) at the episode's end.
+        start point, along the final target direction) at the episode's end.
     max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
         over robots and time.
     effort: mean over time and robots of the squared normalised action, summed over
@@ -25,7 +25,7 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     recovery_time_s: for episodes with events (a mass change, a motor failure, the start
         of a new schedule leg), the longest over events of the time from the event
         until |v| stays within ``SPEED_TOLERANCE`` of v_des and its direction within
-        ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of gamma, up to the next event or the end.
+        ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of the target direction, up to the next event or the end.
         None if there are no events or the payload never recovers from one.
     failure: None if converged, else the first that applies of the env's termination
         reason (tip_over, payload_drop, unstable), ``arm_at_limit`` (an arm within
@@ -66,7 +66,7 @@ class Trajectory:
     actions: np.ndarray  # (T, N, 3)
     diagnostics: dict[str, np.ndarray]  # name -> (T, N), from the policy if it offers any
     target_speeds: np.ndarray  # (T,) v_des in force at each step (it varies along a schedule)
-    target_headings: np.ndarray  # (T,) gamma, rad
+    target_headings: np.ndarray  # (T,) target direction, rad
     termination_reason: str | None
     arm_limit: float
     event_times: tuple[float, ...] = ()  # mass changes, motor failures, schedule legs after the first
@@ -236,7 +236,7 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
     vel = traj.payload_velocity[steady]
     speed = np.linalg.norm(vel, axis=1)
     v_des = np.maximum(traj.target_speeds[steady], 1e-9)
-    gamma = traj.target_headings[steady]
+    target_heading = traj.target_headings[steady]
     u = np.array([math.cos(traj.target_heading), math.sin(traj.target_heading)])
     offset = traj.payload_position[-1, :2] - traj.payload_position[0, :2]
     force = np.linalg.norm(traj.grasp_forces, axis=-1)
@@ -257,7 +257,7 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         converged=converged,
         convergence_time_s=t_conv if converged else None,
         speed_error_rel=float(np.mean(np.abs(speed - v_des) / v_des)),
-        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, gamma)))),
+        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, target_heading)))),
         yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[steady] ** 2))),
         lateral_drift_m=float(abs(u[0] * offset[1] - u[1] * offset[0])),
         max_grasp_force_N=float(force.max()),
@@ -266,6 +266,6 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         max_abs_arm_deg=max_arm,
         failure=failure,
         recovery_time_s=recovery_time(traj),
-        in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], gamma))),
+        in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], target_heading))),
         arm_at_stop_fraction=float(np.mean(at_stop)),
     )

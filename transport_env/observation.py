@@ -29,16 +29,6 @@ direction, so the target direction itself needs no entry."""
 
 OBS_INDEX = MappingProxyType({name: i for i, name in enumerate(OBS_FIELDS)})
 
-OBS_UNITS = MappingProxyType({
-    "cos_heading": "1",
-    "sin_heading": "1",
-    "yaw_rate": "rad/s",
-    "forward_speed": "m/s",
-    "arm_angle": "rad",
-    "arm_rate": "rad/s",
-    "target_speed": "m/s",
-})
-
 MAX_YAW_RATE = 20.0
 """rad/s. Observations are clipped to the Box bounds; a robot turning faster than this
 is far outside any transport task."""

@@ -7,6 +7,7 @@ back as a numpy array over robots. This layer knows MuJoCo, not the task.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -16,12 +17,21 @@ from transport_env.layout import Layout
 from transport_env.scene import build_model, yaw_quat
 
 _FREE_QPOS = 7
-_FREE_DOF = 6
-
 ROLLING_RESISTANCE_SPEED = 0.005
 """Wheel-rim speed, m/s, below which the rolling-resistance moment fades (``tanh``). A
 true sign function would flip the moment every step at standstill and make a parked
 robot chatter; 5 mm/s is 2.5% of the paper's 0.2 m/s."""
+
+
+class Proprioception(NamedTuple):
+    """What each robot measures of itself, one entry per robot (arrays of shape (N,))."""
+
+    heading: np.ndarray  # yaw theta of the core in the world frame, rad
+    yaw_rate: np.ndarray  # theta_dot, rad/s
+    forward_speed: np.ndarray  # xi_dot, core velocity along its heading, m/s
+    arm_angle: np.ndarray  # phi, rad
+    arm_rate: np.ndarray  # phi_dot, rad/s
+    uprightness: np.ndarray  # z component of the core's z axis: 1 upright, cos(tilt) in general
 
 
 class TransportPhysics:
@@ -177,11 +187,9 @@ class TransportPhysics:
         return loads.reshape(self.n, 2)
 
     # ------------------------------------------------------------------ robots
-    def proprioception(self) -> tuple[np.ndarray, ...]:
-        """(heading, yaw rate, forward speed, arm angle, arm rate, uprightness), each (N,).
-
-        One gather of the core frames serves all of them; this is the per-step path.
-        """
+    def proprioception(self) -> Proprioception:
+        """Every robot's own measurements, each (N,); one gather of the core frames serves
+        them all (this is the per-step path)."""
         d = self.data
         r = d.xmat[self.core_body]
         heading = np.arctan2(r[:, 3], r[:, 0])
@@ -189,7 +197,8 @@ class TransportPhysics:
         w_local = d.qvel[self._root_ang_idx]
         forward = v[:, 0] * r[:, 0] + v[:, 1] * r[:, 3] + v[:, 2] * r[:, 6]
         yaw_rate = w_local[:, 0] * r[:, 6] + w_local[:, 1] * r[:, 7] + w_local[:, 2] * r[:, 8]
-        return heading, yaw_rate, forward, d.qpos[self.arm_qpos], d.qvel[self.arm_dof], r[:, 8]
+        return Proprioception(heading, yaw_rate, forward, d.qpos[self.arm_qpos], d.qvel[self.arm_dof],
+                              uprightness=r[:, 8])
 
     def _core_xmat(self) -> np.ndarray:
         return self.data.xmat[self.core_body]

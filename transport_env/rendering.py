@@ -1,15 +1,17 @@
 """Headless rendering with MuJoCo's own ``Renderer``.
 
-MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it is first imported.
-``select_gl_backend`` runs before that (from ``transport_env/__init__``): it keeps a
-value the user set, else picks EGL if libEGL is present, else OSMesa. On Debian:
-``apt-get install libegl1`` (EGL) or ``apt-get install libosmesa6`` (OSMesa).
+The GL backend is chosen when the first frame is rendered, never at import:
+``select_gl_backend`` keeps a ``MUJOCO_GL`` the user set, else picks EGL if libEGL is
+present, else OSMesa. On Debian: ``apt-get install libegl1`` (EGL) or
+``apt-get install libosmesa6`` (OSMesa).
 """
 
 from __future__ import annotations
 
 import ctypes.util
+import importlib
 import os
+import sys
 
 DEFAULT_WIDTH = 640
 DEFAULT_HEIGHT = 480
@@ -17,7 +19,13 @@ DEFAULT_CAMERA = "track"
 
 
 def select_gl_backend() -> str:
-    """Set ``MUJOCO_GL`` to egl or osmesa unless the user already chose; return it."""
+    """Set ``MUJOCO_GL`` to egl or osmesa unless the user already chose; return it.
+
+    MuJoCo binds its GL context class from ``MUJOCO_GL`` when it is imported (to GLFW,
+    which needs a display, if the variable is unset). If it was imported before this
+    choice, its ``gl_context`` module is reloaded so that the next ``Renderer`` uses the
+    backend chosen here.
+    """
     chosen = os.environ.get("MUJOCO_GL")
     if chosen:
         return chosen
@@ -28,6 +36,9 @@ def select_gl_backend() -> str:
     else:
         return ""
     os.environ["MUJOCO_GL"] = backend
+    gl_context = sys.modules.get("mujoco.rendering.classic.gl_context")
+    if gl_context is not None:
+        importlib.reload(gl_context)
     return backend
 
 
@@ -45,6 +56,7 @@ class FrameRenderer:
         import mujoco
 
         if self._renderer is None:
+            select_gl_backend()
             try:
                 self._renderer = mujoco.Renderer(self._model, *self._size)
             except Exception as exc:  # the GL stack's errors have no common type

@@ -51,17 +51,17 @@ def parse_suites(text: str) -> tuple[ReportSuite, ...]:
     for item in (part.strip() for part in text.split(",")):
         name, sep, count = item.rpartition(":")
         if not sep or not name:
-            raise ConfigError(f"--suites entries are SUITE:EPISODES, got {item!r}")
+            raise ConfigError(f"--scenarios entries are SCENARIO:EPISODES, got {item!r}")
         try:
             episodes = int(count)
         except ValueError:
-            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1") from None
+            raise ConfigError(f"--scenarios {item!r}: episodes must be an integer >= 1") from None
         if episodes < 1:
-            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1")
+            raise ConfigError(f"--scenarios {item!r}: episodes must be an integer >= 1")
         get_scenario(name)
         suite = ReportSuite(name, episodes)
         if any(other.folder == suite.folder for other in suites):
-            raise ConfigError(f"--suites: {name!r} would write the folder {suite.folder!r} a second "
+            raise ConfigError(f"--scenarios: {name!r} would write the folder {suite.folder!r} a second "
                               "time; give each suite once")
         suites.append(suite)
     return tuple(suites)
@@ -74,7 +74,7 @@ def run_report(policies: list[str], suites: tuple[ReportSuite, ...], out: Path, 
         seeds = list(range(seed, seed + item.episodes))
         rows, trajectories = run_comparison(policies, item.suite, seeds, workers=workers,
                                             progress=progress, trajectory_seed=seed)
-        suite_command = (f"transport compare --policies {','.join(policies)} --suite {item.suite} "
+        suite_command = (f"transport compare --policies {','.join(policies)} --scenario {item.suite} "
                          f"--episodes {item.episodes} --seed {seed} --out {out / item.folder}")
         write_report(rows, trajectories, item.suite, seed, out / item.folder, suite_command)
         results[item.suite] = rows

@@ -142,11 +142,3 @@ class RobotSpec:
     def total_mass(self) -> float:
         """Mass of one robot: core, two wheels and arm, kg."""
         return self.core_mass + 2.0 * self.wheel_mass + self.arm_mass
-
-    @property
-    def footprint_radius(self) -> float:
-        """Radius of a circle about the core centre that covers the chassis and wheels."""
-        hx, hy, _ = self.chassis_half_size
-        y = max(hy, self.half_track + 0.5 * self.wheel_width)
-        x = max(hx, self.wheel_radius)
-        return math.hypot(x, y)

@@ -27,13 +27,11 @@ class Scenario:
         name: registry key.
         description: one line for ``transport scenarios``.
         make: seed -> TransportConfig.
-        default_seed: first seed of the scenario's default range.
     """
 
     name: str
     description: str
     make: Callable[[int], TransportConfig]
-    default_seed: int = 0
 
     def config(self, seed: int) -> TransportConfig:
         return self.make(seed)
