@@ -37,7 +37,7 @@ Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first obse
   (``sigma = -1``), which makes ``theta = pi`` the stable equilibrium of eq. (23) instead
   of ``theta = 0``. At ``theta = pi`` both references agree with the consistent ones
   (``theta_dot_r = 0``, ``xi_dot_r = -v``): the paper's steady state, pullers at
-  ``gamma - 180 deg`` moving at ``-v``. During the turn the puller's heading reference is
+  180 deg from the target direction, moving at ``-v``. During the turn the puller's heading reference is
   not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
   transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
   heading change. A puller that starts far from ``pi`` therefore needs a large arm swing

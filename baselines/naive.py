@@ -1,8 +1,8 @@
 """A naive decentralized controller: every robot just drives along the target direction.
 
 Each robot, on its own observation only:
-    * heading: a PD loop turns it to face the target direction gamma — or, if it starts
-      facing away (|theta - gamma| > 90 deg), to face gamma - 180 deg and drive backwards,
+    * heading: a PD loop turns it to face the target direction — or, if it starts facing
+      away (more than 90 deg off it), to face the opposite way and drive backwards,
       so no robot has to turn around under the payload;
     * speed: a PI loop holds its forward speed at +-v_des (the integral absorbs axle
       friction, which a pure PD loop would leave as a steady offset);

@@ -201,6 +201,16 @@ POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, pp
                "model .zip) or module.path:Class")
 
 
+def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:
+    """The options ``compare`` and ``report`` share."""
+    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
+                   "transport evaluate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=out, help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="transport", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -237,29 +247,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
-                   "transport evaluate")
+    _add_comparison_options(p, out="compare_out")
     # --suite: the flag's former name, still accepted
     p.add_argument("--scenario", "--suite", dest="scenario", required=True,
                    help="scenario name (transport scenarios) or JSON file")
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="compare_out", help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
-                   "transport evaluate")
+    _add_comparison_options(p, out="report_out")
     # --suites: the flag's former name, still accepted
-    p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: the "
-                   "report's scenarios, "
-                   "transport_env.report.REPORT_SUITES)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="report_out", help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: "
+                   "the report's, transport_env.report.REPORT_SUITES)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
