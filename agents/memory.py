@@ -1,8 +1,8 @@
 """Agent-side memory: integrals of a robot's own velocity error, appended to its observation.
 
 The env's observation is the present only, so a policy that reads it has no integral
-action: a steady bias that depends on the layout (PPO's ``ppo_r2`` runs 1-2% slow or fast
-and 1.5 deg to one side) cannot be removed by a function of the present. The adaptive
+action: a steady bias that depends on the layout (``ppo_r2``'s, in docs/training.md)
+cannot be removed by a function of the present. The adaptive
 controller removes it because its parameter estimates integrate its errors. This module
 gives a learned policy the same kind of state, built from nothing but the robot's own
 observations, so it still sees exactly what an RL agent sees.
@@ -20,9 +20,8 @@ sample counts only while both errors are inside ``band`` (start-up and turns, wh
 core does not move with the payload, are skipped), and the integral is clipped to
 ``+-limit``. It may also leak, with time constant ``time_constant_s``; ``None`` makes it
 a pure integral. Only a pure integral gives zero steady error: a policy that settles
-with a leaky integral ``I`` holds the error ``I / time_constant_s``, and ``ppo_r4``
-(20 s) holds 1.27% that way. The same network fed a pure integral settles within
-0.02% (``agents/models/README.md``).
+with a leaky integral ``I`` holds the error ``I / time_constant_s`` (what that did to
+``ppo_r4`` is measured in ``docs/training.md``).
 
 ``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
 and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in
@@ -58,8 +57,8 @@ class MemorySpec:
             that the integral holds a bias rather than tracking the present; None: no
             leak (a pure integral, anti-windup by ``band`` and ``limit`` alone). A pure
             integral can latch: once the error leaves the band, integration stops and the
-            state holds whatever it had (a fine-tune of ``ppo_r5`` run too long ended
-            held 10.2% fast that way; ``agents/models/README.md``).
+            state holds whatever it had (``docs/training.md`` shows a fine-tune that
+            latched that way).
         band: relative error beyond which a sample is not integrated (0.1: 10% of the
             target speed, or 5.7 deg of direction).
         limit: clip of each integral, s.

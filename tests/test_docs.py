@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PAGES = [ROOT / "README.md", ROOT / "agents" / "models" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 README_WORD_LIMIT = 2000
 
 

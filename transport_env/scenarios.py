@@ -165,8 +165,8 @@ register(Scenario("robot-failure", "paper scenario; robot_0's motors go limp at 
 MASS_CHANGE_ROLLING_RESISTANCE = 0.1
 """``C_rr`` of the ``mass-change`` scenario's wheels. The payload is carried, so at
 constant speed its mass needs no force; only a load-dependent drag makes the doubling
-felt at steady state. On seed 0, at 0.05 the doubling (half capacity to capacity) moved a
-calibrated fixed law's speed by 2.5%, inside the 5% band; at 0.1 by 7.6%."""
+felt at steady state. It is large enough that the doubling moves a fixed law outside the
+5% band (docs/results.md, ``mass-change``, has the measurement at 0.05 and 0.1)."""
 register(Scenario("mass-change", f"paper scenario at half capacity ({_CAPACITY / 2:g} kg) on wheels "
                   f"with rolling resistance C_rr={MASS_CHANGE_ROLLING_RESISTANCE:g}; the payload's mass "
                   f"and inertia double at t=30 s, 60 s",

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The recipe of agents/models/ppo_r2.zip: three stages of one run, each a resume of the
-# last with a narrower reward kernel (agents/models/README.md says why). About 80 min on
-# 2 cores. Run from the repository root with the train extra installed.
+# last with a narrower reward kernel (docs/training.md says why). About 80 min on
+# one run on a shared machine. Run from the repository root with the train extra installed.
 #
 # Short route (about 8 min): stage 3 alone, from the shipped first two stages:
 #   transport train --config agents/recipes/ppo_r2/stage3.json --resume agents/models/ppo_r1.zip

@@ -3,7 +3,7 @@
 # inputs' weights start at zero), then a second stage at a smaller step size, resumed
 # from the first stage's 7.5M checkpoint. That checkpoint is written during the first
 # stage's last rollout, before its update; the shipped run's first stage went on to
-# 15M and was resumed from the same checkpoint. About 20 min on 2 cores. Run from the
+# 15M and was resumed from the same checkpoint. About 20 min (one run, shared machine). Run from the
 # repository root with the train extra installed.
 set -euo pipefail
 here=agents/recipes/ppo_r3

@@ -5,7 +5,7 @@
 # its arms on their joint stops (ppo_r3) keeps bouncing on them; one priced off them from
 # the start never learns to. The shipped model is stage 2's 20M checkpoint (written
 # during that stage's rollout, before its update): stage 2 at lr 3e-4 fell apart by 25M
-# (agents/models/README.md). About 35 min on 2 cores. Run from the repository root with
+# (docs/training.md). About 35 min. Run from the repository root with
 # the train extra installed.
 set -euo pipefail
 here=agents/recipes/ppo_r4

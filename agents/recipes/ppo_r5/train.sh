@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The recipe of agents/models/ppo_r5.zip: agents/models/ppo_r4.zip (its own recipe is
 # agents/recipes/ppo_r4/train.sh) fine-tuned for 1M timesteps with two changes, both
-# aimed at ppo_r4's constant 1.27% speed bias (agents/models/README.md):
+# aimed at ppo_r4's constant 1.27% speed bias (docs/training.md):
 #   * memory_time_constant_s null: the velocity-error integrals no longer leak. A policy
 #     at rest with a leaky integral I holds the error I / tau; with a pure one it can
 #     rest only where the error is zero.
@@ -9,7 +9,7 @@
 #     the target speed, so running fast no longer pays more than running slow.
 # The shipped model is the 999,936-step checkpoint. Carried on (attempt_6M_not_kept.json)
 # the same run was as good at 2M and ran a steady 10.2% fast from 3M on. A few minutes
-# on 2 cores. Run from the repository root with the train extra installed.
+# (one run, shared machine). Run from the repository root with the train extra installed.
 set -euo pipefail
 here=agents/recipes/ppo_r5
 transport train --config $here/finetune.json

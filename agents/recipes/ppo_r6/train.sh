@@ -4,7 +4,7 @@
 # null), the progress weight saturated at half the target speed and the arm-limit
 # weight 3.0 from the first step; ppo_r4's two stages of reward kernel (100%, then 25%
 # of the target speed). The shipped model is the final one, at 20M timesteps. About
-# 33 min on 2 cores. Run from the repository root with the train extra installed.
+# 33 min (one run, shared machine). Run from the repository root with the train extra installed.
 set -euo pipefail
 here=agents/recipes/ppo_r6
 transport train --config $here/stage1.json
