@@ -54,3 +54,11 @@ def test_readme_layout_of_the_code_is_a_tree_of_at_most_15_lines():
     folders = {line.split()[0] for line in tree if line and not line[0].isspace()}
     assert len(tree) <= 15
     assert {"transport_env/", "baselines/", "agents/", "tests/", "docs/"} <= folders
+
+
+def test_readme_usage_example_has_10_lines_and_runs(capsys):
+    example = re.findall(r"```python\n(.*?)\n```", (ROOT / "README.md").read_text(), flags=re.S)[0]
+    assert len(example.splitlines()) <= 10
+    exec(compile(example, "README.md", "exec"), {})
+    printed = capsys.readouterr().out.splitlines()
+    assert "'speed':" in printed[0] and len(printed) == 2
