@@ -95,16 +95,19 @@ def _head(name: str) -> str:
     info = METRICS[name]
     if info.count_column:
         return f"{info.count_column} | median {info.short} [{info.unit}]"
-    if _is_flag(name):
+    if info.column_stat == "nonzero_mean" or _is_flag(name):
         return info.short
     return f"median {info.short}" + (f" [{info.unit}]" if info.unit else "")
 
 
 def _cells(name: str, ms: list[EpisodeMetrics]) -> str:
     """The table cell(s) of one metric for one policy's episodes: the share of episodes
-    for a bool, else the median over the episodes where it is defined."""
+    for a bool, else the median over the episodes where it is defined (or, by its
+    ``column_stat``, the episodes above zero and the mean)."""
     info = METRICS[name]
     values = [getattr(m, name) for m in ms]
+    if info.column_stat == "nonzero_mean":
+        return f"{sum(v > 0 for v in values)}/{len(values)}, {info.column_fmt.format(np.mean(values))}"
     if _is_flag(name):
         return info.column_fmt.format(sum(values) / len(values))
     defined = [v for v in values if v is not None]

@@ -98,6 +98,9 @@ class MetricInfo:
         column_fmt: how the table cell prints.
         count_column: for a metric that is None in some episodes, the head of a column
             that counts the episodes where it is not; the columns appear only when one is.
+        column_stat: "median" (over the episodes where it is defined), or "nonzero_mean"
+            (one cell: the episodes where it is above zero, then the mean; the head is
+            ``short`` as given).
         plot_log: None keeps it out of ``metrics.png``; else a box plot, log axis if True.
         mean_in_summary: its mean is in ``evaluation.summary`` (``transport evaluate``,
             training logs).
@@ -110,6 +113,7 @@ class MetricInfo:
     short: str = ""
     column_fmt: str = "{}"
     count_column: str = ""
+    column_stat: str = "median"
     plot_log: bool | None = None
     mean_in_summary: bool = False
 
