@@ -118,8 +118,8 @@ def test_control_law_matches_eq_27_with_transpose_torque_map():
     B_dot = (math.cos(theta) * yaw_rate * math.cos(phi)
              + math.sin(theta) * math.sin(phi) * phi_rate) / math.cos(phi) ** 2
     q_ddot_r = np.array([v * A_dot, -v * B_dot / l, 0.0])
-    theta_hat = 1.3 * RobotParams.from_spec(spec).vector
-    tau = -np.array(gains.K) * (q_dot - q_dot_r) + regressor(phi, q_dot, q_dot_r, q_ddot_r) @ theta_hat
+    estimate = 1.3 * RobotParams.from_spec(spec).vector
+    tau = -np.array(gains.K) * (q_dot - q_dot_r) + regressor(phi, q_dot, q_dot_r, q_ddot_r) @ estimate
     tau_star = motor_torques(tau, spec.wheel_radius, spec.half_track)
     limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
     np.testing.assert_allclose(u, np.clip(tau_star / limits, -1, 1), rtol=2e-5, atol=1e-6)
