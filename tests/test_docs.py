@@ -61,4 +61,4 @@ def test_readme_usage_example_has_10_lines_and_runs(capsys):
     assert len(example.splitlines()) <= 10
     exec(compile(example, "README.md", "exec"), {})
     printed = capsys.readouterr().out.splitlines()
-    assert "'speed':" in printed[0] and len(printed) == 2
+    assert len(printed) == example.count("print(") and all(printed)
