@@ -193,6 +193,19 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from transport_env.soak import run_soak
+
+    result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial, progress=not args.no_progress)
+    result.command = (f"transport soak --steps {args.steps} --seed {args.seed}"
+                      + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
+    summary = {k: v for k, v in result.as_dict().items()
+               if k not in ("worst_stretch_config", "crash_messages")}
+    print(json.dumps(summary, indent=2), file=sys.stderr if args.json == "-" else sys.stdout)
+    _write_json(result.as_dict(), args.json)
+    return 1 if result.crashes or result.nan_steps or result.endings.get("unstable") else 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     # Imported here, not at the top: transport_env never imports agents (or torch) unless
     # training is asked for.
@@ -274,6 +287,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "
+                       "endings and the worst grasp stretch")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps in all (default 100000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
+    p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
+                   "alike, square waves, arms held at a stop, out-of-range commands")
+    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")

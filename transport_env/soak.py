@@ -1,0 +1,181 @@
+"""A soak test: random full-torque actions over random configs, counting what went wrong.
+
+Each episode draws a config (N in [2, 32], every payload shape, sensor noise, motor
+failures, a mass change, rolling resistance) and drives every motor with full-torque
+commands. ``adversarial`` adds structured patterns a random walk rarely hits: every
+robot pushing the same way, square waves, arms slammed into their stops and
+out-of-range commands (which the env clips). Every step is checked for NaN, and the
+worst constraint violations are tracked: grasp stretch (arm tip to grasp point) and
+how far an arm has gone past its stop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from transport_env.config import MotorFailure, TransportConfig
+from transport_env.env import TransportEnv
+from transport_env.errors import ConfigError
+from transport_env.robot import MAX_ROLLING_RESISTANCE, RobotSpec
+from transport_env.scenarios import _random_payload
+
+SOAK_ROBOTS = (2, 32)
+EPISODE_S = (1.0, 6.0)
+"""Episode lengths are drawn from this range, s: short, so that many configs are seen."""
+ADVERSARIAL_PATTERNS = ("random", "common", "square", "arms-to-stop", "out-of-range")
+
+
+@dataclass
+class SoakResult:
+    """What a soak saw. Lengths in mm, angles in deg, throughput in env steps per wall s."""
+
+    steps: int = 0
+    episodes: int = 0
+    refused_configs: int = 0
+    endings: dict[str, int] = field(default_factory=dict)
+    crashes: int = 0
+    crash_messages: list[str] = field(default_factory=list)
+    nan_steps: int = 0
+    max_grasp_stretch_mm: float = 0.0
+    max_arm_past_stop_deg: float = 0.0
+    worst_stretch_config: dict | None = None
+    robots_seen: list[int] = field(default_factory=list)
+    shapes_seen: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    steps_per_s: float = 0.0
+    command: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def soak_config(rng: np.random.Generator, n: int | None = None) -> TransportConfig:
+    """A random config: payload from the robustness suite's generator, plus noise, events,
+    rolling resistance and any target speed and heading."""
+    n = int(rng.integers(SOAK_ROBOTS[0], SOAK_ROBOTS[1] + 1)) if n is None else n
+    payload = _random_payload(rng, n)
+    duration = float(rng.uniform(*EPISODE_S))
+    failures = tuple(MotorFailure(int(r), float(rng.uniform(0, duration)))
+                     for r in rng.choice(n, size=int(rng.integers(0, min(n, 4))), replace=False))
+    mass_change = None
+    if rng.random() < 0.5:
+        capacity = RobotSpec().payload_capacity * n
+        top = min(10.0, capacity / payload["payload_mass"])
+        mass_change = {"time_s": float(rng.uniform(0, duration)), "factor": float(rng.uniform(0.1, top))}
+    rolling = float(rng.uniform(0, MAX_ROLLING_RESISTANCE)) if rng.random() < 0.5 else 0.0
+    return TransportConfig(
+        n_robots=n,
+        target_speed=float(rng.uniform(0.0, 0.5)),
+        target_heading_deg=float(rng.uniform(-180.0, 180.0)),
+        duration_s=duration,
+        obs_noise=float(rng.choice([0.0, 1.0, rng.uniform(0.0, 10.0)])),
+        motor_failures=failures,
+        mass_change=mass_change,
+        robot={"wheel_rolling_resistance": rolling},
+        **payload,
+    )
+
+
+class _Actions:
+    """Full-torque commands of one episode, in one of ``ADVERSARIAL_PATTERNS``."""
+
+    def __init__(self, rng: np.random.Generator, n: int, adversarial: bool):
+        self.rng, self.n = rng, n
+        self.pattern = str(rng.choice(ADVERSARIAL_PATTERNS)) if adversarial else "random"
+        self.period = int(rng.integers(1, 60))  # control steps per half-wave / hold
+        self.held = self._signs()
+
+    def _signs(self) -> np.ndarray:
+        return self.rng.choice([-1.0, 1.0], size=(self.n, 3))
+
+    def __call__(self, k: int) -> np.ndarray:
+        p = self.pattern
+        if p == "random":
+            return self._signs()
+        if k % self.period == 0:
+            self.held = self._signs()
+        if p == "common":  # every robot the same command: the largest net force
+            return np.broadcast_to(self.held[0], (self.n, 3)).copy()
+        if p == "square":
+            sign = 1.0 if (k // self.period) % 2 == 0 else -1.0
+            return sign * np.broadcast_to(self.held[0], (self.n, 3))
+        if p == "arms-to-stop":  # arms held against a stop, wheels full and random
+            act = self._signs()
+            act[:, 2] = self.held[:, 2]
+            return act
+        return self._signs() * self.rng.uniform(1.0, 1e3, size=(self.n, 3))  # clipped by the env
+
+
+def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple[int, ...] | None = None,
+             progress: bool = True) -> SoakResult:
+    """Step random episodes until ``steps`` env steps are done.
+
+    ``robots``: cycle through these N values instead of drawing N at random (tests use it
+    to cover given sizes).
+    """
+    from tqdm import tqdm
+
+    rng = np.random.default_rng(seed)
+    result = SoakResult()
+    endings: Counter[str] = Counter()
+    shapes: Counter[str] = Counter()
+    seen: set[int] = set()
+    bar = tqdm(total=steps, unit="step", desc="soak", disable=not progress, smoothing=0.05)
+    start = time.perf_counter()
+    while result.steps < steps:
+        n = None if robots is None else robots[result.episodes % len(robots)]
+        try:
+            config = soak_config(rng, n)
+            env = TransportEnv(config)
+            env.reset(seed=int(rng.integers(2**31)))
+        except ConfigError:
+            result.refused_configs += 1  # e.g. a random layout with no room: refused by name
+            continue
+        seen.add(config.n_robots)
+        shapes[config.payload_shape] += 1
+        actions = _Actions(rng, config.n_robots, adversarial)
+        limit = config.robot.arm_limit
+        agents = list(env.possible_agents)
+        k, ending = 0, "truncated"
+        try:
+            while env.agents and result.steps < steps:
+                act = actions(k)
+                obs, rew, term, trunc, info = env.step(dict(zip(agents, act, strict=True)))
+                k += 1
+                result.steps += 1
+                if not (np.isfinite(np.stack(list(obs.values()))).all()
+                        and math.isfinite(rew[agents[0]]) and np.isfinite(env.state()).all()):
+                    result.nan_steps += 1
+                phys = env.physics
+                stretch = 1e3 * float(phys.grasp_residuals().max())
+                if stretch > result.max_grasp_stretch_mm:
+                    result.max_grasp_stretch_mm = stretch
+                    result.worst_stretch_config = {"pattern": actions.pattern, **config.to_dict()}
+                past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
+                result.max_arm_past_stop_deg = max(result.max_arm_past_stop_deg, past)
+                if any(term.values()):
+                    ending = info[agents[0]]["termination_reason"]
+            if env.agents:
+                ending = "cut_short"  # the step budget ran out mid-episode
+        except Exception as exc:  # noqa: BLE001 - a soak counts crashes instead of stopping
+            result.crashes += 1
+            ending = "crash"
+            if len(result.crash_messages) < 20:
+                result.crash_messages.append("".join(traceback.format_exception_only(exc)).strip())
+        endings[ending] += 1
+        result.episodes += 1
+        bar.update(k)
+        bar.set_postfix(episodes=result.episodes, refused=result.refused_configs, **dict(endings))
+    bar.close()
+    result.wall_s = time.perf_counter() - start
+    result.steps_per_s = result.steps / result.wall_s
+    result.endings = dict(sorted(endings.items()))
+    result.shapes_seen = dict(sorted(shapes.items()))
+    result.robots_seen = sorted(seen)
+    return result
