@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
+import types
+import typing
+from collections.abc import Callable
 
 
 class ConfigError(ValueError):
@@ -47,6 +51,12 @@ def check_int_range(name: str, value: object, low: int, high: int) -> int:
     return int(value)
 
 
+def check_bool(name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{name} must be true or false, got {value!r}")
+    return value
+
+
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise ConfigError(f"{name} must be one of {list(choices)}, got {value!r}")
@@ -59,10 +69,84 @@ def check_fields(what: str, data: dict, cls: type) -> None:
     message names the object, e.g. "config")."""
     fields = dataclasses.fields(cls)
     known = {f.name for f in fields}
-    unknown = sorted(set(data) - known)
+    unknown = sorted(set(data) - known, key=repr)  # repr: keys of mixed types still sort
     if unknown:
         raise ConfigError(f"unknown {what} key(s) {unknown}; allowed keys: {sorted(known)}")
     missing = [f.name for f in fields if f.name not in data and f.default is dataclasses.MISSING
                and f.default_factory is dataclasses.MISSING]
     if missing:
         raise ConfigError(f"{what} is missing the key(s) {missing}")
+
+
+def valid(check: Callable[..., object], *bounds: object) -> dict:
+    """Field metadata: ``coerce_fields`` calls ``check(name, value, *bounds)`` on the field."""
+    return {"check": lambda name, value: check(name, value, *bounds)}
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, object]:
+    return typing.get_type_hints(cls)
+
+
+def checked(prefix: str) -> Callable[[type], type]:
+    """Class decorator: a frozen dataclass whose ``__post_init__`` is ``coerce_fields``,
+    naming its fields ``prefix + field`` (e.g. "schedule[]." for a leg of the schedule)."""
+    def wrap(cls: type) -> type:
+        cls.__post_init__ = lambda self: coerce_fields(self, prefix)
+        return dataclasses.dataclass(frozen=True)(cls)
+    return wrap
+
+
+def coerce_fields(obj: object, prefix: str = "") -> None:
+    """Give each field of the frozen dataclass ``obj`` its annotated type, then run the
+    field's ``valid(...)`` check, naming it ``prefix + field``.
+
+    Nested dataclasses may come as dicts of their fields and tuples as lists (JSON,
+    keyword arguments); anything else of the wrong kind is a ``ConfigError``.
+    """
+    hints = _hints(type(obj))
+    for f in dataclasses.fields(obj):
+        name = prefix + f.name
+        value = convert(hints[f.name], getattr(obj, f.name), name)
+        object.__setattr__(obj, f.name, value)
+        if "check" in f.metadata:
+            f.metadata["check"](name, value)
+
+
+def convert(tp: object, value: object, name: str) -> object:
+    """``value`` as the type ``tp``: a dataclass (from a dict of its fields), ``X | None``,
+    ``tuple[float, ...]``/``tuple[float, float]`` or a tuple of dataclasses (from a list).
+    Other types pass through unchanged, for the field's own check."""
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) in (types.UnionType, typing.Union):
+        if value is None:
+            return None
+        tp = next(a for a in args if a is not type(None))
+        args = typing.get_args(tp)
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        keys = [f.name for f in dataclasses.fields(tp)]
+        if not isinstance(value, dict):
+            raise ConfigError(f"{name} must be an object with keys {keys}, got {value!r}")
+        check_fields(name, value, tp)
+        return tp(**value)
+    if typing.get_origin(tp) is not tuple:
+        return value
+    each = args[0] if args[-1] is Ellipsis else None
+    if dataclasses.is_dataclass(each):
+        what = f"a list of objects with keys {[f.name for f in dataclasses.fields(each)]}"
+    elif each is None:
+        what = f"a list of {len(args)} {'numbers' if set(args) == {float} else 'items'}"
+    else:
+        what = "a list of numbers" if each is float else "a list"
+    if isinstance(value, str | bytes | dict) or not isinstance(value, typing.Iterable):
+        raise ConfigError(f"{name} must be {what}, got {value!r}")
+    items = tuple(value)
+    if each is None:
+        if len(items) != len(args):
+            raise ConfigError(f"{name} must be {what}, got {value!r}")
+        return tuple(check_finite(name, v) if t is float else v for t, v in zip(args, items, strict=True))
+    if each is float:
+        return tuple(check_finite(name, v) for v in items)
+    return tuple(convert(each, item, f"{name}[]") for item in items)

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from transport_env.errors import ConfigError, check_positive, check_range
+from transport_env.errors import ConfigError, check_finite, check_positive, check_range, coerce_fields
 
 GRAVITY = 9.81
 """Standard gravity used by the scene, m/s^2."""
@@ -104,6 +104,7 @@ class RobotSpec:
     payload_capacity: float = 0.4
 
     def __post_init__(self) -> None:
+        coerce_fields(self, "robot.")  # tuples from lists, of the right length, of numbers
         for name in (
             "wheel_radius", "half_track", "wheel_mass", "wheel_width", "core_mass",
             "caster_radius", "arm_length", "arm_mass", "wheel_torque_limit",
@@ -115,12 +116,10 @@ class RobotSpec:
         check_range("robot.wheel_rolling_resistance", self.wheel_rolling_resistance, 0.0,
                     MAX_ROLLING_RESISTANCE)
         check_range("robot.arm_limit_deg", self.arm_limit_deg, 1.0, 89.0)
-        if len(self.chassis_half_size) != 3:
-            raise ConfigError("robot.chassis_half_size must have 3 entries (x, y, z)")
         for v in self.chassis_half_size:
             check_positive("robot.chassis_half_size", v)
-        if len(self.caster_offset) != 2:
-            raise ConfigError("robot.caster_offset must have 2 entries (x, y)")
+        for name in ("chassis_height_offset", "grasp_height"):
+            check_finite(f"robot.{name}", getattr(self, name))
         if self.grasp_height <= self.wheel_radius + self.chassis_height_offset:
             raise ConfigError(
                 f"robot.grasp_height must be above the chassis centre "

@@ -16,6 +16,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig, schedule_fields
 from transport_env.errors import ConfigError
+from transport_env.geometry import plate_inertia
 from transport_env.robot import RobotSpec
 
 
@@ -53,24 +54,6 @@ def paper_config() -> TransportConfig:
         layout="random",
         duration_s=150.0,
     )
-
-
-def plate_inertia(shape: str, size, mass: float) -> float:
-    """Yaw inertia of a uniform plate of the given outline about its centroid, kg m^2."""
-    if shape == "disk":
-        return 0.5 * mass * size * size
-    if shape == "rectangle":
-        length, width = size
-        return mass * (length * length + width * width) / 12.0
-    v = np.asarray(size, dtype=float)
-    x, y = v[:, 0], v[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    area = 0.5 * cross.sum()
-    # Second moment of area about the origin (the vertex frame); polygons here are
-    # drawn about their centre, so this is close to the centroidal value.
-    jz = (cross * (x * x + x * xn + xn * xn + y * y + y * yn + yn * yn)).sum() / 12.0
-    return mass * jz / area
 
 
 def _random_payload(rng: np.random.Generator, n: int) -> dict:
@@ -154,7 +137,7 @@ def _stress(**changes) -> Callable[[int], TransportConfig]:
     return lambda seed: config
 
 
-_CAPACITY = paper_config().robot.payload_capacity * paper_config().n_robots
+_CAPACITY = paper_config().payload_capacity
 register(Scenario("heavy", f"paper scenario with the payload at the robots' capacity "
                   f"({_CAPACITY:g} kg for 8), inertia scaled alike, 60 s",
                   _stress(payload_mass=_CAPACITY, payload_inertia=0.33 * _CAPACITY)))
