@@ -361,7 +361,7 @@ def dispatch(group: CopyGroup, cmd: str, data: Any) -> Any:
         return getattr(group, cmd)(*data)
     if cmd in ("spaces", "stats"):
         return getattr(group, cmd)()
-    raise ValueError(f"unknown command {cmd!r}")
+    raise RuntimeError(f"unknown command {cmd!r}")  # a bug in the parent, not user input
 
 
 def worker(remote, parent_remote, source: ConfigSource, copy_seeds: list[int],

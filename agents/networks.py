@@ -20,6 +20,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from agents.memory import MEMORY_FIELDS, MemorySpec
+from transport_env.errors import ConfigError
 from transport_env.observation import OBS_FIELDS
 
 OBS_SCALE = MappingProxyType({
@@ -54,7 +55,7 @@ class ScaledObservation(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
         names = OBS_FIELDS + (MEMORY_FIELDS if memory is not None else ())
         if observation_space.shape != (len(names),):
-            raise ValueError(f"expected observations of shape ({len(names)},) ({', '.join(names)}), "
+            raise ConfigError(f"expected observations of shape ({len(names)},) ({', '.join(names)}), "
                              f"got {observation_space.shape}")
         self.memory = None if memory is None else MemorySpec.from_dict(memory)
         scale = np.array([OBS_SCALE.get(name, MEMORY_SCALE) for name in names], dtype=np.float32)

@@ -59,6 +59,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from agents.env_copies import ConfigSource, CopyGroup, EpisodeEnd, dispatch, obs_dim, worker
 from agents.memory import MemorySpec
+from transport_env.errors import ConfigError
 
 
 class _InProcess:
@@ -130,11 +131,11 @@ class TransportVecEnv(VecEnv):
                  start_method: str = "forkserver", stagger: bool = True,
                  memory: MemorySpec | None = None):
         if n_copies < 1:
-            raise ValueError(f"n_copies must be >= 1, got {n_copies}")
+            raise ConfigError(f"n_copies must be >= 1, got {n_copies}")
         if not 0 <= n_workers <= n_copies:
-            raise ValueError(f"n_workers must be in [0, n_copies={n_copies}], got {n_workers}")
+            raise ConfigError(f"n_workers must be in [0, n_copies={n_copies}], got {n_workers}")
         if start_method not in ("forkserver", "spawn"):
-            raise ValueError(f"start_method must be 'forkserver' or 'spawn', got {start_method!r}")
+            raise ConfigError(f"start_method must be 'forkserver' or 'spawn', got {start_method!r}")
         self.source = source
         self.n_copies = n_copies
         self.max_robots = source.max_robots
@@ -164,7 +165,7 @@ class TransportVecEnv(VecEnv):
         spaces = self._call_all("spaces")
         obs_space, act_space = spaces[0]
         if any(o != obs_space or a != act_space for o, a in spaces):
-            raise ValueError("env copies disagree on the observation or action space")
+            raise ConfigError("env copies disagree on the observation or action space")
         self._n_robots: np.ndarray | None = None  # known after reset()
         self.agent_steps = 0  # real robots stepped (padding excluded)
         self.slot_steps = 0  # what SB3 counts as timesteps

@@ -103,7 +103,7 @@ import numpy as np
 
 from baselines.dynamics import RobotParams, make_parameterisation, motor_torques
 from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_choice, check_positive, check_range
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
 
@@ -154,22 +154,15 @@ class AdaptiveController:
                  ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
                  arm_budget_margin_deg: float = 10.0, replan: str = "restart",
                  replan_threshold_deg: float = 10.0, adapt_until_s: float | None = None):
-        if backward not in BACKWARD_MODES:
-            raise ValueError(f"backward must be one of {BACKWARD_MODES}, got {backward!r}")
-        if friction not in FRICTION_MODES:
-            raise ValueError(f"friction must be one of {FRICTION_MODES}, got {friction!r}")
-        if roles not in ROLE_RULES:
-            raise ValueError(f"roles must be one of {ROLE_RULES}, got {roles!r}")
-        if replan not in REPLAN_MODES:
-            raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
-        if not (math.isfinite(replan_threshold_deg) and replan_threshold_deg > 0):
-            raise ValueError(f"replan_threshold_deg must be > 0, got {replan_threshold_deg!r}")
-        if not (math.isfinite(control_dt) and control_dt > 0):
-            raise ValueError(f"control_dt must be positive, got {control_dt!r}")
-        if not (math.isfinite(ramp_s) and ramp_s >= 0):
-            raise ValueError(f"ramp_s must be >= 0, got {ramp_s!r}")
-        if adapt_until_s is not None and not (math.isfinite(adapt_until_s) and adapt_until_s >= 0):
-            raise ValueError(f"adapt_until_s must be >= 0 s or None, got {adapt_until_s!r}")
+        check_choice("backward", backward, BACKWARD_MODES)
+        check_choice("friction", friction, FRICTION_MODES)
+        check_choice("roles", roles, ROLE_RULES)
+        check_choice("replan", replan, REPLAN_MODES)
+        check_positive("replan_threshold_deg", replan_threshold_deg)
+        check_positive("control_dt", control_dt)
+        check_range("ramp_s", ramp_s, 0.0, math.inf)
+        if adapt_until_s is not None:
+            check_range("adapt_until_s (s, or None)", adapt_until_s, 0.0, math.inf)
         self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
         self._clock = 0  # control steps since reset, for adapt_until_s
         self.spec = spec
@@ -188,7 +181,7 @@ class AdaptiveController:
         self.theta0 = (np.asarray(theta0, dtype=float) if theta0 is not None
                        else self.gains.initial_factor * nominal_theta)
         if self.theta0.shape != (p,):
-            raise ValueError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
+            raise ConfigError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
         self.K = np.asarray(self.gains.K, dtype=float)
         if self.gains.Gamma is not None:
             Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (p,)).copy()
@@ -199,7 +192,7 @@ class AdaptiveController:
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
             if not 0 <= lo < 1 < hi:
-                raise ValueError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
+                raise ConfigError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
             ends = np.stack([lo * nominal_theta, hi * nominal_theta])
             self.bounds = (ends.min(axis=0), ends.max(axis=0))
         self.freeze_limit = (None if freeze_margin_deg is None

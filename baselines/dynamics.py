@@ -83,6 +83,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from transport_env.errors import ConfigError
 from transport_env.robot import RobotSpec
 from transport_env.scene import arm_inertia, core_inertia, wheel_inertia
 
@@ -413,4 +414,4 @@ def make_parameterisation(name: str, params: RobotParams) -> Parameterisation:
         return FullParameterisation(params)
     if name == "paper":
         return PaperParameterisation(params)
-    raise ValueError(f"parameterisation must be 'full' or 'paper', got {name!r}")
+    raise ConfigError(f"parameterisation must be 'full' or 'paper', got {name!r}")

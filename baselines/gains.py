@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from transport_env.errors import ConfigError, check_choice, check_positive, check_range, convert
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -44,18 +46,17 @@ class Gains:
     initial_factor: float = 1.5
 
     def __post_init__(self) -> None:
-        if len(self.K) != 3 or not all(math.isfinite(k) and k > 0 for k in self.K):
-            raise ValueError(f"K must be 3 positive numbers, got {self.K!r}")
+        K = convert(tuple[float, float, float], self.K, "K")
+        for k in K:
+            check_positive("K", k)
         if (self.Gamma is None) == (self.gamma is None):
-            raise ValueError("give exactly one of Gamma (absolute) and gamma (relative)")
-        values = self.Gamma if self.Gamma is not None else self.gamma
-        values = (values,) if isinstance(values, (int, float)) else tuple(values)
-        if not all(math.isfinite(g) and g >= 0 for g in values):
-            raise ValueError(f"adaptation gains must be finite and >= 0, got {values!r}")
-        if self.parameterisation not in ("full", "paper"):
-            raise ValueError(f"parameterisation must be 'full' or 'paper', got {self.parameterisation!r}")
-        if not (math.isfinite(self.initial_factor) and self.initial_factor > 0):
-            raise ValueError(f"initial_factor must be positive, got {self.initial_factor!r}")
+            raise ConfigError("give exactly one of Gamma (absolute) and gamma (relative)")
+        name, values = ("Gamma", self.Gamma) if self.Gamma is not None else ("gamma", self.gamma)
+        values = convert(tuple[float, ...], (values,) if isinstance(values, int | float) else values, name)
+        for g in values:
+            check_range(name, g, 0.0, math.inf)
+        check_choice("parameterisation", self.parameterisation, ("full", "paper"))
+        check_positive("initial_factor", self.initial_factor)
 
     def replace(self, **changes) -> Gains:
         from dataclasses import replace

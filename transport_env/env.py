@@ -13,7 +13,7 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError
+from transport_env.errors import ActionError, ConfigError
 from transport_env.layout import Layout, make_layout
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import TransportPhysics
@@ -164,7 +164,7 @@ class TransportEnv(ParallelEnv):
                  **fields: Any):
         config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.control_dt)}
@@ -430,8 +430,6 @@ class TransportEnv(ParallelEnv):
 
 
 def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:
-    from transport_env.errors import ConfigError
-
     pairs = ", ".join(f"robot_{a}/robot_{b}" for a, b in contacts[:4])
     raise ConfigError(
         f"layout={config.layout!r} puts robots in contact ({pairs}) for n_robots={config.n_robots}; "

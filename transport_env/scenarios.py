@@ -101,7 +101,7 @@ SCENARIOS: dict[str, Scenario] = {}
 
 def register(scenario: Scenario) -> Scenario:
     if scenario.name in SCENARIOS:
-        raise ValueError(f"scenario {scenario.name!r} is already registered")
+        raise ConfigError(f"scenario {scenario.name!r} is already registered")
     SCENARIOS[scenario.name] = scenario
     return scenario
 
