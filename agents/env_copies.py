@@ -99,7 +99,11 @@ class ConfigSource:
                               f"got {self.n_range}")
         object.__setattr__(self, "n_range", (int(lo), int(hi)))
         pairs = self.reward.items() if isinstance(self.reward, dict) else self.reward
-        object.__setattr__(self, "reward", tuple(sorted((str(k), float(v)) for k, v in pairs)))
+        try:
+            object.__setattr__(self, "reward", tuple(sorted((str(k), float(v)) for k, v in pairs)))
+        except (TypeError, ValueError):
+            raise ConfigError(f"reward must be an object of RewardWeights fields (or [name, value] "
+                              f"pairs), got {self.reward!r}") from None
         try:
             self._weights(RewardWeights())
         except TypeError as exc:

@@ -10,6 +10,9 @@ gets each robot's velocity-error integrals appended, built here exactly as in tr
 from __future__ import annotations
 
 import functools
+import json
+import pickle
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +22,39 @@ from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, recorde
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
+SB3_MEMBERS = ("data", "policy.pth")
+"""Members every zip saved by stable-baselines3's ``save`` has: the JSON of the model's
+attributes and the policy's state dict."""
+
+
+def check_model_zip(path: str | Path) -> None:
+    """Refuse, naming the file, what is not a readable SB3 model: not a zip, a truncated or
+    corrupt zip (CRC), a zip of another kind (no SB3 members), or unreadable model data."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            missing = [m for m in SB3_MEMBERS if m not in archive.namelist()]
+            if missing:
+                raise ConfigError(f"{path}: a zip, but not a model saved by stable-baselines3 (no "
+                                  f"{missing}); ppo:PATH needs a .zip written by transport train")
+            bad = archive.testzip()
+            if bad is not None:
+                raise ConfigError(f"{path}: corrupt model zip: member {bad!r} fails its CRC check")
+            json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise ConfigError(f"{path}: not a readable model zip (truncated or corrupt?): {exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: the model zip's data member is not valid JSON: {exc}") from None
+
 
 @functools.lru_cache(maxsize=8)
 def _load(path: str, mtime_ns: int) -> PPO:
     # Keyed by mtime too: an evaluation calls for_env once per episode, and a checkpoint
     # overwritten in place must be read again.
-    return PPO.load(path, device="cpu")
+    check_model_zip(path)
+    try:
+        return PPO.load(path, device="cpu")
+    except (KeyError, ValueError, TypeError, RuntimeError, EOFError, pickle.UnpicklingError) as exc:
+        raise ConfigError(f"{path}: cannot load the PPO model: {type(exc).__name__}: {exc}") from exc
 
 
 def load_model(path: str | Path) -> PPO:

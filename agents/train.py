@@ -41,9 +41,10 @@ from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, Throughpu
 from agents.env_copies import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
+from agents.ppo_policy import check_model_zip
 from agents.vec_env import ScaledReward, TransportVecEnv
 from transport_env.config import TransportConfig
-from transport_env.errors import ConfigError, check_fields
+from transport_env.errors import ConfigError, check_fields, coerce_fields
 from transport_env.scenarios import get_scenario
 
 
@@ -139,8 +140,9 @@ class TrainConfig:
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "n_range", tuple(int(n) for n in self.n_range))
-        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        # Every field's type first (tuples from JSON lists); reward, pairs or a dict, is
+        # checked by the ConfigSource below.
+        coerce_fields(self, skip=("reward",))
         source = self.source()  # validates the environment fields
         object.__setattr__(self, "reward", source.reward)  # as sorted pairs
         object.__setattr__(self, "target_speed_range", source.target_speed_range)
@@ -357,6 +359,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             config_name = "train_config.json"
         else:
             # The checkpoint's saved attributes, read without building a second model.
+            check_model_zip(resume)
             saved, _, _ = load_from_zip_file(resume, device="cpu")
             for name in RESUME_OVERRIDES:
                 before = _initial(saved[name])

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from transport_env.errors import ConfigError
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
 
@@ -53,6 +54,8 @@ class NaiveController:
     @classmethod
     def for_env(cls, env, gains: NaiveGains | None = None) -> NaiveController:
         """Built from the env's public robot spec and control period only."""
+        if gains is not None and not isinstance(gains, NaiveGains):
+            raise ConfigError(f"policy naive takes no argument (or NaiveGains), got {gains!r}")
         return cls(env.config.robot, env.config.control_dt, gains)
 
     def reset(self, seed: int | None = None) -> None:

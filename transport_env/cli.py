@@ -50,7 +50,10 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from transport_env.bench import run_bench
 
-    robots = tuple(int(n) for n in args.robots.split(","))
+    try:
+        robots = tuple(int(n) for n in args.robots.split(","))
+    except ValueError:
+        raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
     results = run_bench(robots, control_steps=args.steps)
     if args.json != "-":
         print(f"{'N':>3} {'env steps/s':>12} {'agent steps/s':>14} {'mj_step/s':>10} {'ratio':>6}")

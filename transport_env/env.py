@@ -402,7 +402,7 @@ class TransportEnv(ParallelEnv):
             # Fast path: every agent, in order (what training loops send).
             try:
                 act = np.array(list(actions.values()), dtype=float)
-            except ValueError:
+            except (TypeError, ValueError):  # the slow path below names the agent
                 act = None
             if act is not None and act.shape == (len(actions), n_fields) and math.isfinite(act.sum()):
                 np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)

@@ -97,32 +97,49 @@ def checked(prefix: str) -> Callable[[type], type]:
     return wrap
 
 
-def coerce_fields(obj: object, prefix: str = "") -> None:
-    """Give each field of the frozen dataclass ``obj`` its annotated type, then run the
-    field's ``valid(...)`` check, naming it ``prefix + field``.
+def coerce_fields(obj: object, prefix: str = "", skip: tuple[str, ...] = ()) -> None:
+    """Give each field of the frozen dataclass ``obj`` (but those in ``skip``) its annotated
+    type, then run the field's ``valid(...)`` check, naming it ``prefix + field``.
 
     Nested dataclasses may come as dicts of their fields and tuples as lists (JSON,
-    keyword arguments); anything else of the wrong kind is a ``ConfigError``.
+    keyword arguments); anything else of the wrong kind is a ``ConfigError``. A scalar
+    field without a ``valid`` check gets its type checked here.
     """
     hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
+        if f.name in skip:
+            continue
         name = prefix + f.name
-        value = convert(hints[f.name], getattr(obj, f.name), name)
+        value = convert(hints[f.name], getattr(obj, f.name), name, scalars="check" not in f.metadata)
         object.__setattr__(obj, f.name, value)
         if "check" in f.metadata:
             f.metadata["check"](name, value)
 
 
-def convert(tp: object, value: object, name: str) -> object:
+def _scalar(tp: object, value: object, name: str) -> object:
+    if tp is float:
+        check_finite(name, value)
+    elif tp is int and (isinstance(value, bool) or not isinstance(value, numbers.Integral)):
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    elif tp is bool:
+        check_bool(name, value)
+    elif tp is str and not isinstance(value, str):
+        raise ConfigError(f"{name} must be a string, got {value!r}")
+    return value
+
+
+def convert(tp: object, value: object, name: str, scalars: bool = False) -> object:
     """``value`` as the type ``tp``: a dataclass (from a dict of its fields), ``X | None``,
-    ``tuple[float, ...]``/``tuple[float, float]`` or a tuple of dataclasses (from a list).
-    Other types pass through unchanged, for the field's own check."""
+    a tuple (from a list) of numbers, of integers or of dataclasses. ``scalars``: also
+    check a float, int, bool or str; otherwise they pass through, for the field's check."""
     args = typing.get_args(tp)
     if typing.get_origin(tp) in (types.UnionType, typing.Union):
         if value is None:
             return None
         tp = next(a for a in args if a is not type(None))
         args = typing.get_args(tp)
+    if tp in (float, int, bool, str):
+        return _scalar(tp, value, name) if scalars else value
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
@@ -137,16 +154,26 @@ def convert(tp: object, value: object, name: str) -> object:
     if dataclasses.is_dataclass(each):
         what = f"a list of objects with keys {[f.name for f in dataclasses.fields(each)]}"
     elif each is None:
-        what = f"a list of {len(args)} {'numbers' if set(args) == {float} else 'items'}"
+        what = f"a list of {len(args)} {'numbers' if set(args) <= {float, int} else 'items'}"
     else:
-        what = "a list of numbers" if each is float else "a list"
+        what = "a list of numbers" if each in (float, int) else "a list"
     if isinstance(value, str | bytes | dict) or not isinstance(value, typing.Iterable):
         raise ConfigError(f"{name} must be {what}, got {value!r}")
     items = tuple(value)
     if each is None:
         if len(items) != len(args):
             raise ConfigError(f"{name} must be {what}, got {value!r}")
-        return tuple(check_finite(name, v) if t is float else v for t, v in zip(args, items, strict=True))
-    if each is float:
-        return tuple(check_finite(name, v) for v in items)
-    return tuple(convert(each, item, f"{name}[]") for item in items)
+        return tuple(_item(t, v, name) for t, v in zip(args, items, strict=True))
+    return tuple(_item(each, v, f"{name}[]" if each not in (float, int) else name) for v in items)
+
+
+def _item(tp: object, value: object, name: str) -> object:
+    """One entry of a tuple: a float or an integer (checked; 2.0 is the integer 2), or
+    anything ``convert`` takes."""
+    if tp is float:
+        return check_finite(name, value)
+    if tp is int:
+        if check_finite(name, value) != int(value):  # a float like 2.0 passes, as int()
+            raise ConfigError(f"{name} must be a list of integers, got {value!r}")
+        return int(value)
+    return convert(tp, value, name, scalars=True)

@@ -15,6 +15,7 @@ through entry points keeps ``transport_env`` free of imports of ``baselines`` an
 from __future__ import annotations
 
 import importlib
+import inspect
 from importlib.metadata import entry_points
 
 from transport_env.errors import ConfigError
@@ -31,6 +32,17 @@ def registered_policies() -> dict[str, object]:
 
 
 def _factory(target, arg: str | None) -> PolicyFactory:
+    if not isinstance(target, type):
+        raise ConfigError(f"policy {target!r} is not a class; module.path:Class must name a Policy class")
+    if not hasattr(target, "for_env"):
+        try:  # Class() is all a policy without for_env gets: check it can be called so
+            inspect.signature(target).bind()
+        except TypeError as exc:
+            raise ConfigError(f"policy class {target.__name__} cannot be built without arguments: "
+                              f"{exc}") from None
+        except ValueError:  # no signature to read (some builtins): let the call decide
+            pass
+
     def make(env) -> Policy:
         if hasattr(target, "for_env"):
             policy = target.for_env(env) if arg is None else target.for_env(env, arg)
@@ -61,7 +73,7 @@ def load_policy(spec: str) -> PolicyFactory:
         try:
             module = importlib.import_module(name)
             target = getattr(module, arg)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"cannot import policy {spec!r}: {exc}") from exc
+        except (ImportError, AttributeError, ValueError, TypeError) as exc:  # ValueError, TypeError:
+            raise ConfigError(f"cannot import policy {spec!r}: {exc}") from exc  # "" or ".relative"
         return _factory(target, None)
     raise ConfigError(f"unknown policy {spec!r}; known: {sorted(known)}, or module.path:Class")
