@@ -13,6 +13,7 @@ import functools
 import json
 import pickle
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -33,15 +34,18 @@ def check_model_zip(path: str | Path) -> None:
     try:
         with zipfile.ZipFile(path) as archive:
             missing = [m for m in SB3_MEMBERS if m not in archive.namelist()]
-            if missing:
-                raise ConfigError(f"{path}: a zip, but not a model saved by stable-baselines3 (no "
-                                  f"{missing}); ppo:PATH needs a .zip written by transport train")
-            bad = archive.testzip()
-            if bad is not None:
-                raise ConfigError(f"{path}: corrupt model zip: member {bad!r} fails its CRC check")
-            json.loads(archive.read("data"))
-    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+            bad = None if missing else archive.testzip()
+            data = None if missing or bad else archive.read("data")
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:
         raise ConfigError(f"{path}: not a readable model zip (truncated or corrupt?): {exc}") from None
+    if missing:  # a truncated model can open as the zip nested in its policy.pth
+        raise ConfigError(f"{path}: a zip, but not a whole model saved by stable-baselines3 (no "
+                          f"{missing}: truncated, or another kind of zip); ppo:PATH needs a .zip "
+                          "written by transport train")
+    if bad is not None:
+        raise ConfigError(f"{path}: corrupt model zip: member {bad!r} fails its CRC check")
+    try:
+        json.loads(data)
     except (ValueError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: the model zip's data member is not valid JSON: {exc}") from None
 
