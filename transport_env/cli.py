@@ -197,16 +197,26 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
-    from transport_env.soak import run_soak
+    from transport_env.soak import merge, run_soak
 
-    result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial, progress=not args.no_progress)
-    result.command = (f"transport soak --steps {args.steps} --seed {args.seed}"
-                      + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
-    summary = {k: v for k, v in result.as_dict().items()
-               if k not in ("worst_stretch_config", "crash_messages")}
+    if args.merge:
+        data = merge([json.loads(Path(p).read_text()) for p in args.merge])
+    else:
+        command = (f"transport soak --steps {args.steps} --seed {args.seed}"
+                   + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
+
+        def save(partial) -> None:
+            if args.json != "-":
+                _write_json({**partial.as_dict(), "command": command}, args.json)
+
+        result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial,
+                          progress=not args.no_progress, checkpoint=save)
+        result.command = command
+        data = result.as_dict()
+    summary = {k: v for k, v in data.items() if k not in ("worst_stretch_config", "crash_messages")}
     print(json.dumps(summary, indent=2), file=sys.stderr if args.json == "-" else sys.stdout)
-    _write_json(result.as_dict(), args.json)
-    return 1 if result.crashes or result.nan_steps or result.endings.get("unstable") else 0
+    _write_json(data, args.json)
+    return 1 if data["crashes"] or data["nan_steps"] or data["endings"].get("unstable") else 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -297,7 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
     p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
                    "alike, square waves, arms held at a stop, out-of-range commands")
-    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
+    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default); "
+                   "rewritten every 20000 steps with complete: false until the soak ends")
+    p.add_argument("--merge", nargs="+", metavar="JSON", help="instead of soaking, merge the JSON of soaks "
+                   "run side by side (different seeds) into one result")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_soak)
 

@@ -15,6 +15,7 @@ import math
 import time
 import traceback
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -49,6 +50,7 @@ class SoakResult:
     shapes_seen: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     steps_per_s: float = 0.0
+    complete: bool = False
     command: str = ""
 
     def as_dict(self) -> dict:
@@ -113,11 +115,14 @@ class _Actions:
 
 
 def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple[int, ...] | None = None,
-             progress: bool = True) -> SoakResult:
+             progress: bool = True, checkpoint: Callable[[SoakResult], None] | None = None,
+             checkpoint_every: int = 20_000) -> SoakResult:
     """Step random episodes until ``steps`` env steps are done.
 
     ``robots``: cycle through these N values instead of drawing N at random (tests use it
-    to cover given sizes).
+    to cover given sizes). ``checkpoint`` is called with the result so far (``complete``
+    False) about every ``checkpoint_every`` steps, at the end of an episode, so a long
+    soak that is stopped keeps what it saw.
     """
     from tqdm import tqdm
 
@@ -172,10 +177,44 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
         result.episodes += 1
         bar.update(k)
         bar.set_postfix(episodes=result.episodes, refused=result.refused_configs, **dict(endings))
+        _tally(result, start, endings, shapes, seen)
+        crossed = result.steps // checkpoint_every > (result.steps - k) // checkpoint_every
+        if checkpoint is not None and crossed:
+            checkpoint(result)
     bar.close()
+    _tally(result, start, endings, shapes, seen)
+    result.complete = True
+    return result
+
+
+def _tally(result: SoakResult, start: float, endings: Counter, shapes: Counter, seen: set[int]) -> None:
     result.wall_s = time.perf_counter() - start
     result.steps_per_s = result.steps / result.wall_s
     result.endings = dict(sorted(endings.items()))
     result.shapes_seen = dict(sorted(shapes.items()))
     result.robots_seen = sorted(seen)
-    return result
+
+
+def merge(parts: list[dict]) -> dict:
+    """One result from soaks run side by side (``as_dict`` of each, e.g. seeds 0, 1, 2):
+    counts add up, worsts are the worst, throughput is total steps over summed wall time
+    (so per process, as a single soak reports it)."""
+    out = SoakResult().as_dict()
+    for part in parts:
+        for key in ("steps", "episodes", "refused_configs", "crashes", "nan_steps", "wall_s"):
+            out[key] += part[key]
+        for name, count in part["endings"].items():
+            out["endings"][name] = out["endings"].get(name, 0) + count
+        for name, count in part["shapes_seen"].items():
+            out["shapes_seen"][name] = out["shapes_seen"].get(name, 0) + count
+        out["crash_messages"] += part["crash_messages"]
+        out["robots_seen"] = sorted(set(out["robots_seen"]) | set(part["robots_seen"]))
+        if part["max_grasp_stretch_mm"] >= out["max_grasp_stretch_mm"]:
+            out["max_grasp_stretch_mm"] = part["max_grasp_stretch_mm"]
+            out["worst_stretch_config"] = part["worst_stretch_config"]
+        out["max_arm_past_stop_deg"] = max(out["max_arm_past_stop_deg"], part["max_arm_past_stop_deg"])
+    out["endings"] = dict(sorted(out["endings"].items()))
+    out["steps_per_s"] = out["steps"] / out["wall_s"] if out["wall_s"] else 0.0
+    out["complete"] = all(p["complete"] for p in parts)
+    out["command"] = "; ".join(p["command"] for p in parts)
+    return out
