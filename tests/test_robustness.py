@@ -1,4 +1,5 @@
-"""Random actions never crash or produce NaN; a blow-up ends the episode by name."""
+"""Random actions never crash, produce NaN or end ``unstable``; a blow-up (forced here by
+hand) ends the episode by name. tests/test_reliability.py covers N = 2, 8, 32 and every shape."""
 
 import numpy as np
 
@@ -28,6 +29,7 @@ def test_random_actions_10000_steps_at_n8():
             obs, _ = env.reset()
     assert np.isfinite(env.state()).all()
     assert len(reasons) >= 4  # 10 000 steps span several 20 s episodes
+    assert UNSTABLE not in reasons, reasons  # a blow-up under in-limit actions is a defect
 
 
 def test_tip_over_ends_the_episode_with_its_name():

@@ -218,3 +218,50 @@ def merge(parts: list[dict]) -> dict:
     out["complete"] = all(p["complete"] for p in parts)
     out["command"] = "; ".join(p["command"] for p in parts)
     return out
+
+
+BEGIN, END = "<!-- soak:begin -->", "<!-- soak:end -->"
+
+
+def markdown(data: dict) -> str:
+    """The soak result as the table of ``docs/reliability.md``."""
+    endings = ", ".join(f"{name} {count}" for name, count in data["endings"].items())
+    shapes = ", ".join(f"{name} {count}" for name, count in data["shapes_seen"].items())
+    n = data["robots_seen"]
+    rows = [
+        ("command", f"`{data['command']}`" if "; " not in data["command"]
+         else "<br>".join(f"`{c}`" for c in data["command"].split("; "))),
+        ("complete", "yes" if data["complete"] else "**no** (a checkpoint of a soak stopped early)"),
+        ("env steps", f"{data['steps']:,}"),
+        ("episodes", f"{data['episodes']:,} ({data['refused_configs']} configs refused)"),
+        ("endings", endings),
+        ("crashes", str(data["crashes"])),
+        ("steps with NaN", str(data["nan_steps"])),
+        ("`unstable` endings", str(data["endings"].get("unstable", 0))),
+        ("worst grasp stretch", f"{data['max_grasp_stretch_mm']:.3f} mm"),
+        ("worst arm past `robot.arm_limit_deg`", f"{data['max_arm_past_stop_deg']:.3f} deg"),
+        ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
+        ("payload shapes (episodes)", shapes),
+        ("throughput", f"{data['steps_per_s']:.0f} env steps/s per process ({data['wall_s'] / 3600:.2f} "
+                       "process-hours)"),
+    ]
+    lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
+    return "\n".join(lines)
+
+
+def update_doc(json_path: str, doc_path: str) -> None:
+    """Rewrite the block between ``BEGIN`` and ``END`` in ``doc_path`` from the soak JSON."""
+    import json
+    from pathlib import Path
+
+    doc = Path(doc_path).read_text()
+    head, _, rest = doc.partition(BEGIN)
+    _, _, tail = rest.partition(END)
+    table = markdown(json.loads(Path(json_path).read_text()))
+    Path(doc_path).write_text(f"{head}{BEGIN}\n{table}\n{END}{tail}")
+
+
+if __name__ == "__main__":  # python -m transport_env.soak SOAK.json docs/reliability.md
+    import sys
+
+    update_doc(sys.argv[1], sys.argv[2])
