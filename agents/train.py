@@ -140,9 +140,9 @@ class TrainConfig:
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
-        # Every field's type first (tuples from JSON lists); reward, pairs or a dict, is
-        # checked by the ConfigSource below.
-        coerce_fields(self, skip=("reward",))
+        # Every field's type first (tuples from JSON lists); reward (pairs or a dict) and
+        # target_speed_range are checked by the ConfigSource below, with their own messages.
+        coerce_fields(self, skip=("reward", "target_speed_range"))
         source = self.source()  # validates the environment fields
         object.__setattr__(self, "reward", source.reward)  # as sorted pairs
         object.__setattr__(self, "target_speed_range", source.target_speed_range)
