@@ -50,7 +50,10 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from transport_env.bench import run_bench
 
-    robots = tuple(int(n) for n in args.robots.split(","))
+    try:
+        robots = tuple(int(n) for n in args.robots.split(","))
+    except ValueError:
+        raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
     results = run_bench(robots, control_steps=args.steps)
     if args.json != "-":
         print(f"{'N':>3} {'env steps/s':>12} {'agent steps/s':>14} {'mj_step/s':>10} {'ratio':>6}")
@@ -180,6 +183,29 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    from transport_env.soak import merge, run_soak
+
+    if args.merge:
+        data = merge([json.loads(Path(p).read_text()) for p in args.merge])
+    else:
+        command = (f"transport soak --steps {args.steps} --seed {args.seed}"
+                   + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
+
+        def save(partial) -> None:
+            if args.json != "-":
+                _write_json({**partial.as_dict(), "command": command}, args.json)
+
+        result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial,
+                          progress=not args.no_progress, checkpoint=save)
+        result.command = command
+        data = result.as_dict()
+    summary = {k: v for k, v in data.items() if k not in ("worst_stretch_config", "crash_messages")}
+    print(json.dumps(summary, indent=2), file=sys.stderr if args.json == "-" else sys.stdout)
+    _write_json(data, args.json)
+    return 1 if data["crashes"] or data["nan_steps"] or data["endings"].get("unstable") else 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     # Imported here, not at the top: transport_env never imports agents (or torch) unless
     # training is asked for.
@@ -260,6 +286,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: "
                    "the report's, transport_env.report.REPORT_SUITES)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "
+                       "endings and the worst grasp stretch")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps in all (default 100000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
+    p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
+                   "alike, square waves, arms held at a stop, out-of-range commands")
+    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default); "
+                   "rewritten every 20000 steps with complete: false until the soak ends")
+    p.add_argument("--merge", nargs="+", metavar="JSON", help="instead of soaking, merge the JSON of soaks "
+                   "run side by side (different seeds) into one result")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")
