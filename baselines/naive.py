@@ -1,8 +1,8 @@
 """A naive decentralized controller: every robot just drives along the target direction.
 
 Each robot, on its own observation only:
-    * heading: a PD loop turns it to face the target direction gamma — or, if it starts
-      facing away (|theta - gamma| > 90 deg), to face gamma - 180 deg and drive backwards,
+    * heading: a PD loop turns it to face the target direction — or, if it starts facing
+      away (more than 90 deg off it), to face the opposite way and drive backwards,
       so no robot has to turn around under the payload;
     * speed: a PI loop holds its forward speed at +-v_des (the integral absorbs axle
       friction, which a pure PD loop would leave as a steady offset);
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from transport_env.errors import ConfigError
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
 
@@ -53,6 +54,8 @@ class NaiveController:
     @classmethod
     def for_env(cls, env, gains: NaiveGains | None = None) -> NaiveController:
         """Built from the env's public robot spec and control period only."""
+        if gains is not None and not isinstance(gains, NaiveGains):
+            raise ConfigError(f"policy naive takes no argument (or NaiveGains), got {gains!r}")
         return cls(env.config.robot, env.config.control_dt, gains)
 
     def reset(self, seed: int | None = None) -> None:

@@ -13,10 +13,10 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError
+from transport_env.errors import ActionError, ConfigError
 from transport_env.layout import Layout, make_layout
 from transport_env.observation import build_observations, observation_space
-from transport_env.physics import TransportPhysics
+from transport_env.physics import Proprioception, TransportPhysics
 
 RANDOM_LAYOUT_TRIES = 100
 """A random layout is redrawn until no two robots touch, at most this often."""
@@ -115,15 +115,27 @@ class TransportEnv(ParallelEnv):
     zero torque.
 
     ## Reward (shared team reward, the same for every agent)
-    ``reward = speed + direction + yaw_rate + effort + action_rate + arm_limit``; the terms are
-    returned in ``infos[agent]["reward_terms"]`` and their weights live in
-    ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
-    speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
-    along-track and cross-track velocity error, each at most its weight; the direction
-    term is weighted by progress along the target, so standing still earns nothing; with
-    ``progress_saturation`` below 1 that weight is flat near v_des, see ``RewardWeights``), a payload
-    yaw-rate penalty, an effort penalty, a penalty on the step-to-step change of the
-    actions (weight 0 by default), and a penalty on arms near their limit.
+    With u the target direction, v the payload CoM velocity, a the actions and
+    sigma = ``speed_scale`` * max(v_des, 0.05) (the formulas are ``task.reward_terms``):
+
+    ```
+    reward      = speed + direction + yaw_rate + effort + action_rate + arm_limit
+    speed       =  w_speed       * exp(-((v.u - v_des)/sigma)^2)
+    direction   =  w_direction   * exp(-((v x u)/sigma)^2) * clip(v.u / (p v_des), 0, 1)
+    yaw_rate    = -w_yaw_rate    * omega_z^2
+    effort      = -w_effort      * mean(a^2)
+    action_rate = -w_action_rate * mean((a - a_prev)^2)    (0 on an episode's first step)
+    arm_limit   = -w_arm_limit   * mean(clip((|phi|/phi_max - m)/(1 - m), 0, 1)^2)
+    ```
+
+    The terms are returned in ``infos[agent]["reward_terms"]`` and sum exactly to the
+    reward. Their weights are ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1,
+    0.05, 0, 0.5; ``speed_scale`` 0.25, margin m = 0.8, ``progress_saturation`` p = 1).
+    The direction term is weighted by progress along u, so a payload at rest earns neither
+    tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
+    (running slow by a fraction e loses e, running fast only the speed kernel's
+    (e v_des/sigma)^2); p = 0.5 makes it symmetric near v_des. The action-rate term
+    (off by default) prices torque chatter, which the other terms leave free.
 
     ## Episode end
     Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
@@ -138,6 +150,62 @@ class TransportEnv(ParallelEnv):
     ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
     ``TransportConfig`` fields; given with ``config`` they override it.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
+    Angles are in degrees at this edge and in radians inside.
+
+    | field | default | meaning |
+    |---|---|---|
+    | ``n_robots`` | 8 | N, 2-32 |
+    | ``payload_shape`` | ``"disk"`` | ``"disk"``, ``"rectangle"`` or ``"polygon"`` |
+    | ``payload_size`` | 0.5 | disk radius; ``[length, width]``; or convex ``[[x, y], ...]`` (m) |
+    | ``payload_mass`` | 1.0 | kg, at most 0.4 kg x N (the carrying capacity) |
+    | ``payload_inertia`` | 0.33 | yaw inertia about the CoM, kg m^2 (independent of the shape) |
+    | ``payload_com_offset`` | [0, 0] | CoM from the shape's origin, m (unknown to the controller) |
+    | ``target_speed`` | 0.2 | m/s, 0-0.5 |
+    | ``target_heading_deg`` | 30 | direction of transport, deg |
+    | ``layout`` | ``"random"`` | ``"even"``, ``"random"`` (seeded by ``reset``), ``"explicit"`` |
+    | ``placements`` | none | ``"explicit"``: ``grasp_point``, ``arm_angle_deg``, ``heading_deg`` per robot|
+    | ``duration_s`` | 30 | episode length, s |
+    | ``control_dt`` | 0.01 | control period, s (<= 0.01; a multiple of ``physics_dt``) |
+    | ``physics_dt`` | 0.002 | MuJoCo step, s (implicitfast, elliptic cones) |
+    | ``obs_noise`` | 0 | sensor-noise scale |
+    | ``schedule`` | none | legs of ``start_s``, ``target_speed``, ``target_heading_deg`` (first: the start) |
+    | ``motor_failures`` | [] | ``[{"robot": i, "time_s": t}]``: robot i's motors go limp at t |
+    | ``mass_change`` | none | ``{"time_s": t, "factor": k}``: payload mass and inertia x k at t |
+    | ``grasp_enabled`` | true | false leaves the robots free (kinematics tests) |
+    | ``tip_angle_deg``, ``payload_drop_m`` | 30, 0.05 | termination thresholds |
+    | ``robot`` | ``RobotSpec()`` | the robot design (below) |
+    | ``reward`` | ``RewardWeights()`` | reward weights |
+
+    Every value is validated; a bad one raises ``ConfigError`` naming the field and the
+    allowed range. ``TransportConfig.from_json(path)`` loads a JSON object of these
+    fields; an unknown key is an error.
+
+    Layouts: ``even`` spreads the grasp points evenly (by arc length) around the
+    boundary, each arm along the inward normal, phi = 0. ``random`` jitters them by up
+    to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
+    phi uniformly in +-60 deg; the heading follows. In every layout the core is placed at
+    grasp point - arm vector, so the holonomic constraint holds exactly at reset, and a
+    layout whose robots touch is redrawn (``random``) or refused (``even``, ``explicit``).
+
+    ## The robot (``RobotSpec``, SI)
+    | quantity | value | quantity | value |
+    |---|---|---|---|
+    | wheel radius r | 0.03 m | half track (centre to wheel) | 0.075 m |
+    | core mass | 1.0 kg | wheel mass | 0.04 kg each |
+    | arm length l (pivot to grasp) | 0.10 m | arm mass (uniform rod) | 0.06 kg |
+    | chassis | 0.16 x 0.12 x 0.04 m | casters | 4, at (+-0.07, +-0.05) m |
+    | grasp height | 0.08 m | arm range | +-81 deg (0.9 x 90 deg) |
+    | wheel / arm torque limit | 0.04 / 0.15 N m | wheel / arm viscous friction | 0.002 / 0.01 N m s/rad |
+    | tyre friction | 1.0 | payload capacity | 0.4 kg per robot |
+    | wheel rolling resistance C_rr | 0 (off) | | |
+
+    The arm's joint stop is compiled ``scene.ARM_STOP_COMPLIANCE`` (0.57 deg) inside
+    +-81 deg, because MuJoCo's soft stops let a pressed arm go a little past its range.
+    With ``wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
+    ``C_rr r F_n`` against its rolling, with ``F_n`` its contact normal force, faded out
+    below a 5 mm/s rim speed; no controller model includes it. The robots hold the
+    payload's weight on their arm tips (no gravity compensation); the config refuses a
+    payload above 0.4 kg x N.
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the
@@ -164,7 +232,7 @@ class TransportEnv(ParallelEnv):
                  **fields: Any):
         config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+            raise ConfigError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.control_dt)}
@@ -184,7 +252,7 @@ class TransportEnv(ParallelEnv):
         # Derived constants of the hot path, computed once.
         self._frame_skip = config.frame_skip
         self._max_steps = config.max_steps
-        self._target_speed, self._gamma = config.target_at(0.0)
+        self._target_speed, self._target_heading = config.target_at(0.0)
         self._events = bool(config.motor_failures or config.mass_change)
         if config.mass_change is not None:
             body = self.physics.payload_body
@@ -219,7 +287,7 @@ class TransportEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._place_robots()
-        self._target_speed, self._gamma = self.config.target_at(0.0)
+        self._target_speed, self._target_heading = self.config.target_at(0.0)
         if self.config.mass_change is not None:  # undo a change made last episode
             self._set_payload_mass_factor(1.0)
         self.agents = list(self.possible_agents)
@@ -241,7 +309,7 @@ class TransportEnv(ParallelEnv):
         phys.step(self._frame_skip)
         self._step_count += 1
         if self.config.schedule is not None:
-            self._target_speed, self._gamma = self.config.target_at(phys.data.time)
+            self._target_speed, self._target_heading = self.config.target_at(phys.data.time)
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
@@ -250,7 +318,7 @@ class TransportEnv(ParallelEnv):
             finite,
             max_abs_velocity=float(np.abs(phys.data.qvel).max()) if finite else math.inf,
             new_bad_acc_warnings=bad_acc - self._bad_acc,
-            min_uprightness=float(proprio[5].min()) if finite else -1.0,
+            min_uprightness=float(proprio.uprightness.min()) if finite else -1.0,
             payload_height_drop=phys.payload_drop() if finite else 0.0,
             tip_cos=self._tip_cos,
             payload_drop_limit=self._drop_limit,
@@ -261,7 +329,7 @@ class TransportEnv(ParallelEnv):
             terms = dict.fromkeys(task.REWARD_TERMS, 0.0)
         else:
             obs = self._observe(proprio)
-            terms = self._reward_terms(act, proprio[3])
+            terms = self._reward_terms(act, proprio.arm_angle)
         self._last_act = act
         reward = task.sum_terms(terms)
         terminated = reason is not None
@@ -326,8 +394,8 @@ class TransportEnv(ParallelEnv):
 
     @property
     def target_heading(self) -> float:
-        """gamma, rad: the direction every robot is told to transport along, now."""
-        return self._gamma
+        """The direction every robot is told to transport along, now, rad (the paper's gamma)."""
+        return self._target_heading
 
     @property
     def target_speed(self) -> float:
@@ -367,14 +435,14 @@ class TransportEnv(ParallelEnv):
         # All agents live and finish together, so agents == possible_agents here.
         return dict(zip(self.agents, obs, strict=True))
 
-    def _observe(self, proprio: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
-        heading, yaw_rate, speed, arm, arm_rate, _ = proprio or self.physics.proprioception()
+    def _observe(self, proprio: Proprioception | None = None) -> np.ndarray:
+        own = proprio if proprio is not None else self.physics.proprioception()
         obs = build_observations(
-            heading_rel=heading - self.target_heading,
-            yaw_rate=yaw_rate,
-            forward_speed=speed,
-            arm_angle=arm,
-            arm_rate=arm_rate,
+            heading_rel=own.heading - self.target_heading,
+            yaw_rate=own.yaw_rate,
+            forward_speed=own.forward_speed,
+            arm_angle=own.arm_angle,
+            arm_rate=own.arm_rate,
             target_speed=self.target_speed,
             space=self._obs_space,
             noise_scale=self.config.obs_noise,
@@ -390,7 +458,7 @@ class TransportEnv(ParallelEnv):
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
-            motion, self._target_speed, self._gamma, act, arm_angles,
+            motion, self._target_speed, self._target_heading, act, arm_angles,
             self._arm_limit, self.config.reward, previous_actions=self._last_act,
         )
 
@@ -402,7 +470,7 @@ class TransportEnv(ParallelEnv):
             # Fast path: every agent, in order (what training loops send).
             try:
                 act = np.array(list(actions.values()), dtype=float)
-            except ValueError:
+            except (TypeError, ValueError):  # the slow path below names the agent
                 act = None
             if act is not None and act.shape == (len(actions), n_fields) and math.isfinite(act.sum()):
                 np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)
@@ -430,8 +498,6 @@ class TransportEnv(ParallelEnv):
 
 
 def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:
-    from transport_env.errors import ConfigError
-
     pairs = ", ".join(f"robot_{a}/robot_{b}" for a, b in contacts[:4])
     raise ConfigError(
         f"layout={config.layout!r} puts robots in contact ({pairs}) for n_robots={config.n_robots}; "

@@ -16,6 +16,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig, schedule_fields
 from transport_env.errors import ConfigError
+from transport_env.geometry import plate_inertia
 from transport_env.robot import RobotSpec
 
 
@@ -27,13 +28,11 @@ class Scenario:
         name: registry key.
         description: one line for ``transport scenarios``.
         make: seed -> TransportConfig.
-        default_seed: first seed of the scenario's default range.
     """
 
     name: str
     description: str
     make: Callable[[int], TransportConfig]
-    default_seed: int = 0
 
     def config(self, seed: int) -> TransportConfig:
         return self.make(seed)
@@ -53,24 +52,6 @@ def paper_config() -> TransportConfig:
         layout="random",
         duration_s=150.0,
     )
-
-
-def plate_inertia(shape: str, size, mass: float) -> float:
-    """Yaw inertia of a uniform plate of the given outline about its centroid, kg m^2."""
-    if shape == "disk":
-        return 0.5 * mass * size * size
-    if shape == "rectangle":
-        length, width = size
-        return mass * (length * length + width * width) / 12.0
-    v = np.asarray(size, dtype=float)
-    x, y = v[:, 0], v[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    area = 0.5 * cross.sum()
-    # Second moment of area about the origin (the vertex frame); polygons here are
-    # drawn about their centre, so this is close to the centroidal value.
-    jz = (cross * (x * x + x * xn + xn * xn + y * y + y * yn + yn * yn)).sum() / 12.0
-    return mass * jz / area
 
 
 def _random_payload(rng: np.random.Generator, n: int) -> dict:
@@ -118,7 +99,7 @@ SCENARIOS: dict[str, Scenario] = {}
 
 def register(scenario: Scenario) -> Scenario:
     if scenario.name in SCENARIOS:
-        raise ValueError(f"scenario {scenario.name!r} is already registered")
+        raise ConfigError(f"scenario {scenario.name!r} is already registered")
     SCENARIOS[scenario.name] = scenario
     return scenario
 
@@ -154,7 +135,7 @@ def _stress(**changes) -> Callable[[int], TransportConfig]:
     return lambda seed: config
 
 
-_CAPACITY = paper_config().robot.payload_capacity * paper_config().n_robots
+_CAPACITY = paper_config().payload_capacity
 register(Scenario("heavy", f"paper scenario with the payload at the robots' capacity "
                   f"({_CAPACITY:g} kg for 8), inertia scaled alike, 60 s",
                   _stress(payload_mass=_CAPACITY, payload_inertia=0.33 * _CAPACITY)))
@@ -167,8 +148,8 @@ register(Scenario("robot-failure", "paper scenario; robot_0's motors go limp at 
 MASS_CHANGE_ROLLING_RESISTANCE = 0.1
 """``C_rr`` of the ``mass-change`` scenario's wheels. The payload is carried, so at
 constant speed its mass needs no force; only a load-dependent drag makes the doubling
-felt at steady state. On seed 0, at 0.05 the doubling (half capacity to capacity) moved a
-calibrated fixed law's speed by 2.5%, inside the 5% band; at 0.1 by 7.6%."""
+felt at steady state. It is large enough that the doubling moves a fixed law outside the
+5% band (docs/results.md, ``mass-change``, has the measurement at 0.05 and 0.1)."""
 register(Scenario("mass-change", f"paper scenario at half capacity ({_CAPACITY / 2:g} kg) on wheels "
                   f"with rolling resistance C_rr={MASS_CHANGE_ROLLING_RESISTANCE:g}; the payload's mass "
                   f"and inertia double at t=30 s, 60 s",
