@@ -229,6 +229,8 @@ class TrainConfig:
             return cls.from_dict(json.loads(Path(path).read_text()))
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+        except OSError as exc:  # missing, a folder, unreadable
+            raise ConfigError(f"--config {path}: cannot read it: {exc.strerror or exc}") from exc
 
 
 @dataclass(frozen=True)

@@ -197,6 +197,9 @@ class TransportConfig:
         # Types and single-field ranges first (in field order), then what relates fields.
         coerce_fields(self)
         object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, self.payload_size))
+        for name, low in (("payload_mass", 1e-3), ("payload_inertia", 1e-9)):  # MuJoCo: > mjMINVAL
+            if getattr(self, name) < low:
+                raise ConfigError(f"{name} must be >= {low:g}, got {getattr(self, name)!r}")
         capacity = self.payload_capacity
         if self.payload_mass > capacity + 1e-12:
             raise ConfigError(f"payload_mass must be in (0, {capacity:g}] kg for n_robots={self.n_robots} "
