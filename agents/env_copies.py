@@ -33,7 +33,7 @@ from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_range
 from transport_env.observation import OBS_FIELDS
 from transport_env.scenarios import Scenario, get_scenario, random_config
-from transport_env.task import REWARD_TERMS
+from transport_env.task import REWARD_TERMS, info_reward_terms
 
 RANDOM = "random"
 """``ConfigSource.scenario`` value for ``scenarios.random_config`` over ``n_range`` (the
@@ -236,7 +236,7 @@ class EnvCopy:
         reward = float(rewards[first])
         self._return += reward
         self._length += 1
-        for name, value in infos[first]["reward_terms"].items():
+        for name, value in info_reward_terms(infos[first]).items():
             self._terms[name] += value
         terminated, truncated = terms[first], truncs[first]
         if not (terminated or truncated):
@@ -248,7 +248,7 @@ class EnvCopy:
             length=self._length,
             reward_terms=dict(self._terms),
             n_robots=len(agents),
-            termination_reason=infos[first]["termination_reason"],
+            termination_reason=env.termination_reason,
             seed=self._seed_now,
         )
         return self.reset(), reward, True, end

@@ -28,7 +28,7 @@ def test_zero_action_holds_the_payload_for_60_s(n, layout):
     worst_tilt = 0.0
     while env.agents:
         _, _, term, _, info = env.step(zero)
-        assert not any(term.values()), info["robot_0"]["termination_reason"]
+        assert not any(term.values()), env.termination_reason
         worst_tilt = max(worst_tilt, _max_tilt_deg(env))
     end = env.global_state().payload_position
     sink = start[2] - end[2]
@@ -54,7 +54,7 @@ def test_full_torque_manoeuvres_at_capacity_do_not_tip(n, layout):
         if k % 50 == 0:  # a new full-torque command every 0.5 s
             action = {a: rng.choice([-1.0, 1.0], 3) for a in env.agents}
         _, _, term, _, info = env.step(action)
-        assert not any(term.values()), info["robot_0"]["termination_reason"]
+        assert not any(term.values()), env.termination_reason
         worst_tilt = max(worst_tilt, _max_tilt_deg(env))
         k += 1
     assert worst_tilt < 15.0, worst_tilt

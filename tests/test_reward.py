@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import transport_env
-from transport_env.task import REWARD_TERMS
+from transport_env.task import REWARD_TERMS, info_reward_terms
 
 
 def test_reward_terms_sum_to_the_reward():
@@ -18,7 +18,7 @@ def test_reward_terms_sum_to_the_reward():
     nonzero = dict.fromkeys(REWARD_TERMS, False)
     for _ in range(200):
         _, rew, _, _, info = env.step({a: rng.uniform(-1, 1, 3) for a in env.agents})
-        terms = info["robot_0"]["reward_terms"]
+        terms = info_reward_terms(info["robot_0"])
         assert tuple(terms) == REWARD_TERMS
         total = 0.0
         for name in REWARD_TERMS:
@@ -63,14 +63,14 @@ def test_action_rate_prices_the_change_of_the_clipped_actions_from_the_last_step
             _, _, _, _, info = env.step({a: raw[i] for i, a in enumerate(env.agents)})
             clipped = np.clip(raw, -1.0, 1.0)
             expected = 0.0 if previous is None else -2.0 * np.mean((clipped - previous) ** 2)
-            assert math.isclose(info["robot_0"]["reward_terms"]["action_rate"], expected,
+            assert math.isclose(info["robot_0"]["reward_action_rate"], expected,
                                 rel_tol=1e-12, abs_tol=0.0)
             previous = clipped
     default = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
     default.reset(seed=0)
     for _ in range(3):
         _, _, _, _, info = default.step({a: rng.uniform(-1, 1, 3) for a in default.agents})
-        assert info["robot_0"]["reward_terms"]["action_rate"] == 0.0  # v0's reward is unchanged
+        assert info["robot_0"]["reward_action_rate"] == 0.0  # v0's reward is unchanged
 
 
 def test_state_holds_the_global_quantities():

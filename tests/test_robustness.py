@@ -3,7 +3,7 @@
 import numpy as np
 
 import transport_env
-from transport_env.task import TERMINATION_REASONS, UNSTABLE
+from transport_env.task import TERMINATION_CODES, TERMINATION_REASONS, UNSTABLE
 
 
 def test_random_actions_10000_steps_at_n8():
@@ -19,7 +19,8 @@ def test_random_actions_10000_steps_at_n8():
             assert env.observation_space(a).contains(obs[a])
             assert np.isfinite(rew[a])
         if not env.agents:
-            reason = info["robot_0"]["termination_reason"]
+            reason = env.termination_reason
+            assert all(i["termination_code"] == TERMINATION_CODES[reason] for i in info.values())
             if any(term.values()):
                 assert reason in TERMINATION_REASONS
             else:
@@ -39,7 +40,8 @@ def test_tip_over_ends_the_episode_with_its_name():
     env.data.qpos[qadr + 3 : qadr + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]
     _, _, term, _, info = env.step({a: np.zeros(3) for a in env.agents})
     assert all(term.values())
-    assert info["robot_0"]["termination_reason"] == "tip_over"
+    assert env.termination_reason == "tip_over"
+    assert info["robot_0"]["termination_code"] == TERMINATION_CODES["tip_over"]
 
 
 def test_blow_up_ends_the_episode_as_unstable_without_nan(tmp_path, monkeypatch):
@@ -49,7 +51,8 @@ def test_blow_up_ends_the_episode_as_unstable_without_nan(tmp_path, monkeypatch)
     env.data.qvel[:] = np.nan  # what a diverged integrator leaves behind
     obs, rew, term, trunc, info = env.step({a: np.zeros(3) for a in env.agents})
     assert all(term.values())
-    assert info["robot_1"]["termination_reason"] == UNSTABLE
+    assert env.termination_reason == UNSTABLE
+    assert info["robot_1"]["termination_code"] == TERMINATION_CODES[UNSTABLE]
     for a in obs:
         assert np.isfinite(obs[a]).all()
         assert np.isfinite(rew[a])
@@ -63,4 +66,4 @@ def test_huge_velocity_is_unstable(tmp_path, monkeypatch):
     env.reset(seed=0)
     env.data.qvel[env.physics.payload_dof] = 1e6
     _, _, term, _, info = env.step({a: np.zeros(3) for a in env.agents})
-    assert info["robot_0"]["termination_reason"] == UNSTABLE
+    assert env.termination_reason == UNSTABLE

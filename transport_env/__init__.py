@@ -18,22 +18,58 @@ from transport_env.errors import ActionError, ConfigError  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX, obs_field  # noqa: E402
 from transport_env.policy import Policy  # noqa: E402
 from transport_env.robot import RobotSpec  # noqa: E402
+from transport_env.task import REWARD_TERMS, TERMINATION_CODES, TERMINATION_REASONS  # noqa: E402
 
 __version__ = "0.1.0"
 
 
-def parallel_env(config: TransportConfig | None = None, render_mode: str | None = None, **fields):
-    """The ``transport_v0`` ParallelEnv; ``fields`` are ``TransportConfig`` fields."""
-    return TransportEnv(config=config, render_mode=render_mode, **fields)
+ENV_ID = "transport_v1"
+"""The name ``pettingzoo.make`` knows this env by (``metadata["name"]``)."""
 
 
-def env(config: TransportConfig | None = None, render_mode: str | None = None, **fields):
-    """The AEC form of ``transport_v0``, derived with PettingZoo's ``parallel_to_aec``."""
-    return parallel_to_aec(parallel_env(config=config, render_mode=render_mode, **fields))
+def parallel_env(config: TransportConfig | None = None, render_mode: str | None = None,
+                 max_cycles: int | None = None, **fields):
+    """The ``transport_v1`` ParallelEnv; ``fields`` are ``TransportConfig`` fields and
+    ``max_cycles`` (control steps) wins over ``duration_s``."""
+    return TransportEnv(config=config, render_mode=render_mode, max_cycles=max_cycles, **fields)
+
+
+def env(config: TransportConfig | None = None, render_mode: str | None = None,
+        max_cycles: int | None = None, **fields):
+    """The AEC form of ``transport_v1``, derived with PettingZoo's ``parallel_to_aec``."""
+    return parallel_to_aec(parallel_env(config=config, render_mode=render_mode, max_cycles=max_cycles,
+                                        **fields))
+
+
+def _register() -> bool:
+    """Enter ``transport_v1`` in PettingZoo's registry, where the installed PettingZoo has one.
+
+    PettingZoo 1.28 keeps two registries (``pettingzoo.register(env_type, id,
+    entry_point)``, ``env_type`` "parallel" or "aec"); ``pettingzoo.make(env_type, id,
+    **kwargs)`` passes the kwargs to the entry point. Older releases have no registry: then
+    nothing is registered and ``transport_env.parallel_env`` is the way in.
+    """
+    import pettingzoo
+
+    register = getattr(pettingzoo, "register", None)
+    registries = {"parallel": getattr(pettingzoo, "parallel_registry", None),
+                  "aec": getattr(pettingzoo, "aec_registry", None)}
+    if register is None or None in registries.values():
+        return False
+    for kind, entry_point in (("parallel", parallel_env), ("aec", env)):
+        # Re-importing (importlib.reload) must not warn about overriding our own entry.
+        if not any(spec.name == "transport" and spec.version == 1 for spec in registries[kind].values()):
+            register(kind, ENV_ID, entry_point=entry_point)
+    return True
+
+
+REGISTERED = _register()
+"""Whether ``pettingzoo.make("parallel", "transport_v1")`` is available."""
 
 
 __all__ = [
-    "ACTION_FIELDS", "OBS_FIELDS", "OBS_INDEX", "ActionError", "ConfigError", "GlobalState",
+    "ACTION_FIELDS", "ENV_ID", "OBS_FIELDS", "REGISTERED", "REWARD_TERMS", "TERMINATION_CODES",
+    "TERMINATION_REASONS", "OBS_INDEX", "ActionError", "ConfigError", "GlobalState",
     "Placement", "Policy", "RewardWeights", "RobotSpec", "TransportConfig", "TransportEnv",
     "env", "obs_field", "parallel_env", "state_fields",
 ]

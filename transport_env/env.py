@@ -1,4 +1,4 @@
-"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v0``."""
+"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v1``."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError
+from transport_env.errors import ActionError, ConfigError
 from transport_env.layout import Layout, make_layout
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import TransportPhysics
@@ -116,7 +116,8 @@ class TransportEnv(ParallelEnv):
 
     ## Reward (shared team reward, the same for every agent)
     ``reward = speed + direction + yaw_rate + effort + action_rate + arm_limit``; the terms are
-    returned in ``infos[agent]["reward_terms"]`` and their weights live in
+    returned in ``infos[agent]["reward_<term>"]`` (``task.info_reward_terms(info)`` gathers
+    them into a dict) and their weights live in
     ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
     speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
     along-track and cross-track velocity error, each at most its weight; the direction
@@ -126,18 +127,35 @@ class TransportEnv(ParallelEnv):
     actions (weight 0 by default), and a penalty on arms near their limit.
 
     ## Episode end
-    Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
+    Termination (``infos[agent]["termination_code"]``, an int: 0 while running or when
+    truncated, else ``TERMINATION_CODES[reason]``; ``env.termination_reason`` holds the
+    name of the last step's reason, and ``task.termination_name(code)`` turns a code back into
+    it): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
     ``payload_drop_m`` below its start height), ``"unstable"`` (non-finite state,
     MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
     ``unstable`` ending the last finite observation is returned: no NaN is ever
-    observed. Truncation: after ``duration_s`` of simulated time. Either way every
+    observed. Truncation: after ``duration_s`` of simulated time, or after ``max_cycles``
+    control steps when that is given (it then wins over ``duration_s``). Either way every
     agent finishes at once.
 
+    ## Infos
+    Each agent gets its own dict (writing into one leaves the others unchanged), and every
+    value in it is a plain number, so tensor libraries (TorchRL) and vector wrappers
+    (SuperSuit) read it without glue: ``reward_<term>`` (float) for each name in
+    ``task.REWARD_TERMS`` and ``termination_code`` (int). ``reset`` returns the same keys,
+    all zero.
+
     ## Arguments
-    ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
-    ``TransportConfig`` fields; given with ``config`` they override it.
+    ``TransportEnv(config=None, render_mode=None, max_cycles=None, **fields)``: ``fields``
+    are ``TransportConfig`` fields; given with ``config`` they override it. ``max_cycles``
+    is PettingZoo's name for the episode length in control steps; when given it sets
+    ``duration_s = max_cycles * control_dt`` and so wins over any ``duration_s``.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
+    ``render_mode="human"`` makes ``render()`` open (on its first call) and refresh a MuJoCo
+    viewer window and return None; without a display (no ``DISPLAY`` or
+    ``WAYLAND_DISPLAY``) that first ``render()`` raises ``RuntimeError`` saying so, and
+    ``metadata["render_modes"]`` lists ``"human"`` only where a display exists.
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the
@@ -155,19 +173,35 @@ class TransportEnv(ParallelEnv):
     * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
       reward term and ``RewardWeights.progress_saturation`` were added within v0; their
       defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
+    * v1 (infos and clients): each agent gets its own info dict, and every value is a number,
+      so that SuperSuit, TorchRL and BenchMARL read them unchanged. v0 shared one dict between
+      all agents (a wrapper writing ``terminal_observation`` into one wrote it into all) and
+      held a nested ``reward_terms`` dict and a ``None``/string ``termination_reason``; v1
+      has flat ``reward_<term>`` keys and an int ``termination_code`` (names in
+      ``TERMINATION_REASONS``/``TERMINATION_CODES``; the string is ``env.termination_reason``).
+      Also new: ``max_cycles``, ``render_mode="human"``, and registration as ``transport_v1``
+      in PettingZoo's registry (``pettingzoo.make("parallel", "transport_v1")``).
     """
 
-    metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,
+    metadata = {"name": "transport_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
-                 **fields: Any):
+                 max_cycles: int | None = None, **fields: Any):
         config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if max_cycles is not None:
+            config = config.replace(duration_s=_max_cycles_duration(max_cycles, config.control_dt))
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ConfigError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        from transport_env.rendering import display_available
+
         self.config = config
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / config.control_dt)}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": round(1.0 / config.control_dt),
+            "render_modes": ["human", "rgb_array"] if display_available() else ["rgb_array"],
+        }
         self.physics = TransportPhysics(config)
         self.possible_agents = [f"robot_{i}" for i in range(config.n_robots)]
         self.agents: list[str] = []
@@ -194,6 +228,7 @@ class TransportEnv(ParallelEnv):
         self._drop_limit = config.payload_drop_m if config.grasp_enabled else math.inf
         self._arm_limit = config.robot.arm_limit
         self._renderer = None
+        self._termination_reason: str | None = None
         self._step_count = 0
         self._last_obs: np.ndarray | None = None
         self._last_act: np.ndarray | None = None  # for the action-rate reward term
@@ -226,9 +261,11 @@ class TransportEnv(ParallelEnv):
         self._step_count = 0
         self._last_act = None
         self._bad_acc = self.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+        self._termination_reason = None
         obs = self._observe()
-        info = {"reward_terms": dict.fromkeys(task.REWARD_TERMS, 0.0), "termination_reason": None}
-        return self._per_agent(obs), {a: info for a in self.agents}
+        info = task.step_info(dict.fromkeys(task.REWARD_TERMS, 0.0), None)
+        # A dict per agent: wrappers write into them (SuperSuit's terminal_observation).
+        return self._per_agent(obs), {a: dict(info) for a in self.agents}
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -266,14 +303,15 @@ class TransportEnv(ParallelEnv):
         reward = task.sum_terms(terms)
         terminated = reason is not None
         truncated = not terminated and self._step_count >= self._max_steps
-        info = {"reward_terms": terms, "termination_reason": reason}
+        self._termination_reason = reason
+        info = task.step_info(terms, reason)
         agents = self.agents
         result = (
             self._per_agent(obs),
             dict.fromkeys(agents, reward),
             dict.fromkeys(agents, terminated),
             dict.fromkeys(agents, truncated),
-            {a: info for a in agents},
+            {a: dict(info) for a in agents},  # one dict per agent, never shared
         )
         if terminated or truncated:
             self.agents = []
@@ -286,9 +324,12 @@ class TransportEnv(ParallelEnv):
         if self.render_mode is None:
             return None
         if self._renderer is None:
-            from transport_env.rendering import FrameRenderer
+            from transport_env.rendering import FrameRenderer, HumanViewer
 
-            self._renderer = FrameRenderer(self.model)
+            if self.render_mode == "human":
+                self._renderer = HumanViewer(self.model, self.data)
+            else:
+                self._renderer = FrameRenderer(self.model)
         return self._renderer.render(self.data)
 
     def close(self) -> None:
@@ -323,6 +364,13 @@ class TransportEnv(ParallelEnv):
             robot_headings=p.headings(),
             grasp_forces=forces,
         )
+
+    @property
+    def termination_reason(self) -> str | None:
+        """Name of the reason the last step terminated the episode (None: it did not).
+
+        The infos carry it as the number ``termination_code``; this is the readable form."""
+        return self._termination_reason
 
     @property
     def target_heading(self) -> float:
@@ -427,6 +475,13 @@ class TransportEnv(ParallelEnv):
             act[i] = arr
         np.clip(act, -1.0, 1.0, out=act)
         return act
+
+
+def _max_cycles_duration(max_cycles: Any, control_dt: float) -> float:
+    """``duration_s`` for an episode of ``max_cycles`` control steps."""
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or max_cycles < 1:
+        raise ConfigError(f"max_cycles must be a whole number of control steps >= 1, got {max_cycles!r}")
+    return int(max_cycles) * control_dt
 
 
 def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:

@@ -51,7 +51,7 @@ def run_episode(
     while env.agents:
         actions = policy.act(obs)
         obs, _, term, _, info = env.step(actions)
-        reason = info[env.possible_agents[0]]["termination_reason"]
+        reason = env.termination_reason
         if reason is not None:
             break
         gs = env.global_state()

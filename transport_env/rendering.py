@@ -31,6 +31,61 @@ def select_gl_backend() -> str:
     return backend
 
 
+def display_available() -> bool:
+    """Whether a window can be opened: an X11 or Wayland display is named."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class HumanViewer:
+    """``render_mode="human"``: MuJoCo's passive viewer, refreshed on every ``render()``.
+
+    MuJoCo's ``launch_passive`` starts GLFW on a thread and waits forever if GLFW cannot
+    start, so the display and GLFW are checked here first, and every failure becomes one
+    ``RuntimeError`` that says what to do instead (``render_mode="rgb_array"`` works headless).
+    """
+
+    def __init__(self, model, data):
+        if not display_available():
+            raise RuntimeError(
+                "render_mode='human' needs a display, and neither DISPLAY nor WAYLAND_DISPLAY is "
+                "set; use render_mode='rgb_array' for frames without a window"
+            )
+        try:
+            import glfw
+            import mujoco.viewer
+        except Exception as exc:  # ImportError, or GLFW's missing shared library
+            raise RuntimeError(
+                f"render_mode='human' needs MuJoCo's viewer (pip install glfw): {exc}; "
+                "use render_mode='rgb_array' for frames without a window"
+            ) from None
+        if not glfw.init():
+            raise RuntimeError(
+                f"render_mode='human' could not start GLFW on display "
+                f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}; "
+                "use render_mode='rgb_array' for frames without a window"
+            )
+        self._handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+        camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, DEFAULT_CAMERA)
+        if camera >= 0:
+            with self._handle.lock():
+                self._handle.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+                self._handle.cam.fixedcamid = camera
+
+    def is_running(self) -> bool:
+        return self._handle is not None and self._handle.is_running()
+
+    def render(self, data) -> None:
+        # A window the user closed stays closed; the episode goes on without it.
+        if self.is_running():
+            self._handle.sync()
+        return None
+
+    def close(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+
+
 class FrameRenderer:
     """Lazily created ``mujoco.Renderer`` bound to one model."""
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,16 @@ TIP_OVER = "tip_over"
 PAYLOAD_DROP = "payload_drop"
 UNSTABLE = "unstable"
 TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE)
+
+# The per-agent infos hold numbers only (tensor libraries and vector wrappers stack them),
+# so the reason travels as a code: 0 while running or truncated, else 1 + its index here.
+TERMINATION_CODES: dict[str | None, int] = {None: 0} | {
+    name: i + 1 for i, name in enumerate(TERMINATION_REASONS)
+}
+"""``infos[agent]["termination_code"]`` of each reason; None (not terminated) is 0."""
+
+REWARD_INFO_PREFIX = "reward_"
+"""Each reward term ``t`` is ``infos[agent]["reward_" + t]``."""
 
 UNSTABLE_SPEED = 50.0
 """m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion."""
@@ -116,3 +127,25 @@ def termination_reason(
     if payload_height_drop > payload_drop_limit:
         return PAYLOAD_DROP
     return None
+
+
+def termination_name(code: int) -> str | None:
+    """The reason named by a ``termination_code`` (0 gives None)."""
+    code = int(code)
+    if code == 0:
+        return None
+    if not 1 <= code <= len(TERMINATION_REASONS):
+        raise ValueError(f"termination_code must be in [0, {len(TERMINATION_REASONS)}], got {code}")
+    return TERMINATION_REASONS[code - 1]
+
+
+def step_info(terms: dict[str, float], reason: str | None) -> dict[str, float | int]:
+    """One agent's info dict: flat numbers only (``reward_<term>``, ``termination_code``)."""
+    info: dict[str, float | int] = {REWARD_INFO_PREFIX + name: terms[name] for name in REWARD_TERMS}
+    info["termination_code"] = TERMINATION_CODES[reason]
+    return info
+
+
+def info_reward_terms(info: dict[str, Any]) -> dict[str, float]:
+    """The named reward terms of one agent's info dict, in ``REWARD_TERMS`` order."""
+    return {name: float(info[REWARD_INFO_PREFIX + name]) for name in REWARD_TERMS}
