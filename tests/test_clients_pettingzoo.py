@@ -54,8 +54,8 @@ def test_seed_test_aec():
 
 
 def test_state_test():
-    state_test(transport_env.env(**SMALL, duration_s=0.3), transport_env.parallel_env(**SMALL, duration_s=0.3),
-               num_cycles=20)
+    state_test(transport_env.env(**SMALL, duration_s=0.3),
+               transport_env.parallel_env(**SMALL, duration_s=0.3), num_cycles=20)
 
 
 def test_render_test_headless(monkeypatch):
@@ -133,8 +133,9 @@ def test_import_without_a_registry_does_not_break():
 
 def test_each_agent_gets_its_own_info_dict():
     env = transport_env.parallel_env(**SMALL)
-    _, infos = env.reset(seed=0)
-    for infos in (infos, env.step({a: np.zeros(3) for a in env.agents})[4]):
+    _, reset_infos = env.reset(seed=0)
+    step_infos = env.step({a: np.zeros(3) for a in env.agents})[4]
+    for infos in (reset_infos, step_infos):
         assert len({id(info) for info in infos.values()}) == len(env.possible_agents)
         before = {a: dict(info) for a, info in infos.items()}
         infos["robot_0"]["terminal_observation"] = np.ones(7)

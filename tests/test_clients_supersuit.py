@@ -1,0 +1,111 @@
+"""SuperSuit + stable-baselines3 as clients, with the real packages (docs/frameworks.md)."""
+
+import numpy as np
+import pytest
+
+ss = pytest.importorskip("supersuit", reason="SuperSuit is not installed (pip install -e '.[clients]')")
+sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is not installed")
+
+import transport_env  # noqa: E402
+from transport_env.wrappers.supersuit import supersuit_sb3_vec_env  # noqa: E402
+
+N = 4
+FIELDS = {"n_robots": N, "payload_size": 0.46, "payload_mass": 1.0, "max_cycles": 12}
+
+
+def _plain_chain(**extra):
+    """The tutorial's two calls, nothing of ours in between."""
+    vec = ss.pettingzoo_env_to_vec_env_v1(transport_env.parallel_env(**FIELDS, **extra))
+    return ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
+
+
+def _actions(steps, n_envs, seed=0):
+    return np.random.default_rng(seed).uniform(-1, 1, (steps, n_envs, 3)).astype(np.float32)
+
+
+def test_each_agent_gets_its_own_terminal_observation():
+    """Through SuperSuit's own chain, every agent's terminal_observation is that robot's last
+    observation (v0's shared info dict gave every agent the last robot's)."""
+    vec = _plain_chain()
+    vec.venv.reset(seed=3)  # SB3VecEnvWrapper.reset(seed) would call the missing seed()
+    reference = transport_env.parallel_env(**FIELDS)
+    reference.reset(seed=3)
+    for k, a in enumerate(_actions(12, N)):
+        last_obs, *_ = reference.step(dict(zip(reference.agents, a, strict=True)))
+        _, _, dones, infos = vec.step(a)
+        assert dones.all() == (k == 11)
+    terminal = np.stack([info["terminal_observation"] for info in infos])
+    assert np.array_equal(terminal, np.stack(list(last_obs.values())))
+    distinct = {tuple(row) for row in terminal.round(6)}
+    assert len(distinct) == N, terminal
+
+
+def test_supersuit_alone_has_no_seed_and_drops_truncation_and_last_infos():
+    """The three faults of SuperSuit's SB3 chain that ``supersuit_sb3_vec_env`` fixes; when a
+    SuperSuit release fixes them this test fails, and the wrapper can go."""
+    vec = _plain_chain(payload_drop_m=2e-4)
+    with pytest.raises(AttributeError, match="seed"):
+        vec.seed(0)
+    vec.reset()
+    for a in _actions(12, N):
+        _, _, dones, infos = vec.step(a)
+    assert dones.all() and not any("TimeLimit.truncated" in info for info in infos)
+    # The last step's infos are the reset's: an ending by payload_drop reads as code 0.
+    vec.venv.reset(seed=0)
+    for k, a in enumerate(_actions(12, N, seed=1)):
+        _, rewards, dones, infos = vec.step(np.sign(a))
+        if dones.any():
+            ended_at = k
+            break
+    assert ended_at < 11  # a termination (payload_drop, as the wrapper's test sees), not the time limit
+    assert all(info["termination_code"] == 0 for info in infos)
+    assert all(info[f"reward_{t}"] == 0.0 for info in infos for t in transport_env.REWARD_TERMS)
+    assert rewards[0] != 0.0
+
+
+def test_wrapper_marks_the_time_limit_as_truncation_and_seeds():
+    vec = supersuit_sb3_vec_env(transport_env.parallel_env(**FIELDS), num_vec_envs=2)
+    assert vec.num_envs == 2 * N
+    vec.seed(5)
+    first = vec.reset()
+    vec.seed(5)
+    assert np.array_equal(vec.reset(), first)  # seeded: the same layouts again
+    assert not np.array_equal(first[:N], first[N:])  # copy i is seeded 5 + i
+    for k, a in enumerate(_actions(12, 2 * N)):
+        _, _, dones, infos = vec.step(a)
+        assert dones.all() == (k == 11)
+    assert all(info["TimeLimit.truncated"] is True for info in infos)
+    assert all(info["termination_code"] == 0 for info in infos)
+
+
+def test_wrapper_keeps_a_termination_a_termination():
+    # A 0.2 mm drop limit: full random torques end the episode by payload_drop (at step 2
+    # with these seeds), well before the time limit.
+    env = transport_env.parallel_env(**{**FIELDS, "max_cycles": 400}, payload_drop_m=2e-4)
+    vec = supersuit_sb3_vec_env(env)
+    vec.seed(0)
+    vec.reset()
+    for k, a in enumerate(_actions(400, N, seed=1)):
+        _, rewards, dones, infos = vec.step(np.sign(a))
+        if dones.any():
+            ended_at = k
+            break
+    assert dones.all() and ended_at < 399
+    assert all(info["TimeLimit.truncated"] is False for info in infos)
+    code = transport_env.TERMINATION_CODES["payload_drop"]
+    assert all(info["termination_code"] == code for info in infos)
+    # The last step's reward terms are kept too, and still add up to its reward.
+    assert sum(v for key, v in infos[0].items() if key.startswith("reward_")) == pytest.approx(rewards[0])
+
+
+def test_ppo_learns_on_n4_through_supersuit():
+    """PPO.learn on N = 4 through SuperSuit: the wrapper (seeded) and the plain chain."""
+    from stable_baselines3 import PPO
+
+    vec = supersuit_sb3_vec_env(transport_env.parallel_env(**{**FIELDS, "max_cycles": 50}))
+    model = PPO("MlpPolicy", vec, n_steps=64, batch_size=128, n_epochs=2, seed=0, device="cpu")
+    model.learn(total_timesteps=2 * 64 * N)
+    assert model.num_timesteps == 2 * 64 * N
+    plain = PPO("MlpPolicy", _plain_chain(), n_steps=32, batch_size=64, n_epochs=1, device="cpu")
+    plain.learn(total_timesteps=32 * N)
+    assert plain.num_timesteps == 32 * N
