@@ -107,6 +107,9 @@ def test_render_test_with_a_display_opens_a_real_viewer():
 
 def test_pettingzoo_make_finds_transport_v1():
     assert transport_env.REGISTERED
+    default = pettingzoo.make("parallel", "transport_v1")  # every field at its default
+    default.reset(seed=0)
+    assert default.config == transport_env.TransportConfig()
     env = pettingzoo.make("parallel", "transport_v1", **SMALL)
     assert isinstance(env, transport_env.TransportEnv)
     assert env.config.n_robots == 3 and env.metadata["name"] == transport_env.ENV_ID
@@ -160,6 +163,8 @@ def test_infos_are_flat_numbers_with_the_same_keys_at_reset_and_step():
 
 def test_termination_codes_name_every_reason():
     assert TERMINATION_CODES[None] == 0
+    # The codes of transport_v1's first reasons are part of its interface: they never move.
+    assert [TERMINATION_CODES[r] for r in ("tip_over", "payload_drop", "unstable")] == [1, 2, 3]
     assert sorted(TERMINATION_CODES.values()) == list(range(len(TERMINATION_REASONS) + 1))
     for name, code in TERMINATION_CODES.items():
         assert termination_name(code) == name
