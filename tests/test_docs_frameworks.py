@@ -31,7 +31,10 @@ def test_every_client_has_a_snippet():
 
 @pytest.mark.parametrize("heading, code", SNIPPETS, ids=[h for h, _ in SNIPPETS])
 def test_snippet_runs(heading, code, tmp_path, monkeypatch):
-    imported = {m.split(".")[0] for m in re.findall(r"^(?:from|import) (\S+)", code, flags=re.M)}
+    modules = re.findall(r"^(?:from|import) (\S+)", code, flags=re.M)
+    # transport_env.wrappers.<framework> needs that framework.
+    imported = {m.split(".")[0] for m in modules} | {
+        m.split(".")[2] for m in modules if m.startswith("transport_env.wrappers.")}
     missing = sorted(m for m in imported if importlib.util.find_spec(m) is None)
     if missing:
         pytest.skip(f"{heading}: {', '.join(missing)} not installed (pip install -e '.[clients]')")
