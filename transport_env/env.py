@@ -17,6 +17,7 @@ from transport_env.errors import ActionError, ConfigError
 from transport_env.layout import Layout, make_layout
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import TransportPhysics
+from transport_env.rendering import display_available
 
 RANDOM_LAYOUT_TRIES = 100
 """A random layout is redrawn until no two robots touch, at most this often."""
@@ -193,8 +194,6 @@ class TransportEnv(ParallelEnv):
             config = config.replace(duration_s=_max_cycles_duration(max_cycles, config.control_dt))
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
-        from transport_env.rendering import display_available
-
         self.config = config
         self.render_mode = render_mode
         self.metadata = {
