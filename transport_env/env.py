@@ -154,7 +154,7 @@ class TransportEnv(ParallelEnv):
     ``duration_s = max_cycles * control_dt`` and so wins over any ``duration_s``.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
     ``render_mode="human"`` makes ``render()`` open (on its first call) and refresh a MuJoCo
-    viewer window and return None; without a display (no ``DISPLAY`` or
+    viewer window, held to real time, and return None; without a display (no ``DISPLAY`` or
     ``WAYLAND_DISPLAY``) that first ``render()`` raises ``RuntimeError`` saying so, and
     ``metadata["render_modes"]`` lists ``"human"`` only where a display exists.
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import time
 
 DEFAULT_WIDTH = 640
 DEFAULT_HEIGHT = 480
@@ -64,6 +65,7 @@ class HumanViewer:
                 f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}; "
                 "use render_mode='rgb_array' for frames without a window"
             )
+        self._origin: tuple[float, float] | None = None  # (wall clock, sim time) of pacing
         self._handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
         camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, DEFAULT_CAMERA)
         if camera >= 0:
@@ -78,7 +80,18 @@ class HumanViewer:
         # A window the user closed stays closed; the episode goes on without it.
         if self.is_running():
             self._handle.sync()
+            self._pace(float(data.time))
         return None
+
+    def _pace(self, sim_time: float) -> None:
+        """Hold the simulation to real time: a person watches at 1 s per simulated second."""
+        now = time.perf_counter()
+        if self._origin is None or sim_time < self._origin[1]:  # first frame, or a reset
+            self._origin = (now, sim_time)
+            return
+        ahead = (sim_time - self._origin[1]) - (now - self._origin[0])
+        if ahead > 0:
+            time.sleep(min(ahead, 0.1))
 
     def close(self) -> None:
         if self._handle is not None:
