@@ -8,8 +8,10 @@ value the user set, else picks EGL if libEGL is present, else OSMesa. On Debian:
 
 from __future__ import annotations
 
+import atexit
 import ctypes.util
 import os
+import threading
 import time
 
 DEFAULT_WIDTH = 640
@@ -66,7 +68,14 @@ class HumanViewer:
                 "use render_mode='rgb_array' for frames without a window"
             )
         self._origin: tuple[float, float] | None = None  # (wall clock, sim time) of pacing
+        before = set(threading.enumerate())
         self._handle = mujoco.viewer.launch_passive(model, data, show_left_ui=False, show_right_ui=False)
+        # The viewer's render loop runs on a daemon thread that launch_passive does not hand
+        # back. Left running at interpreter exit it draws into a dying GL context (seen here:
+        # GLXBadDrawable or a segfault in 3 of 6 runs under Xvfb), so close() joins it, and
+        # runs at exit if the user never calls it.
+        self._threads = [t for t in threading.enumerate() if t not in before]
+        atexit.register(self.close)
         camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, DEFAULT_CAMERA)
         if camera >= 0:
             with self._handle.lock():
@@ -97,6 +106,9 @@ class HumanViewer:
         if self._handle is not None:
             self._handle.close()
             self._handle = None
+            for thread in self._threads:
+                thread.join(timeout=5.0)
+            atexit.unregister(self.close)
 
 
 class FrameRenderer:
