@@ -11,7 +11,7 @@ from benchmarl.environments import task_config_registry  # noqa: E402
 from benchmarl.experiment import Experiment, ExperimentConfig  # noqa: E402
 from benchmarl.models.mlp import MlpConfig  # noqa: E402
 
-from transport_env import ConfigError  # noqa: E402
+from transport_env import REWARD_TERMS, ConfigError  # noqa: E402
 from transport_env.wrappers.benchmarl import TransportTask  # noqa: E402
 
 
@@ -59,3 +59,7 @@ def test_mappo_runs_to_completion_on_a_tiny_budget(tmp_path):
     (report,) = tmp_path.rglob("*.json")
     run = json.loads(report.read_text())["transport"]["transport_v1"]["mappo"]["seed_0"]
     assert len(run["absolute_metrics"]["return"]) == 1
+    # The per-agent infos reach BenchMARL's logs as they are: one series per reward term.
+    logged = {p.stem for p in tmp_path.rglob("collection_robot_info_*.csv")}
+    assert logged == {f"collection_robot_info_reward_{t}" for t in REWARD_TERMS} | {
+        "collection_robot_info_termination_code"}
