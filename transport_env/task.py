@@ -142,7 +142,8 @@ def termination_name(code: int) -> str | None:
 
 def step_info(terms: dict[str, float], reason: str | None) -> dict[str, float | int]:
     """One agent's info dict: flat numbers only (``reward_<term>``, ``termination_code``)."""
-    info: dict[str, float | int] = {REWARD_INFO_PREFIX + name: terms[name] for name in REWARD_TERMS}
+    # float(): a term may come as a NumPy scalar or 0-d array; the infos hold Python numbers.
+    info: dict[str, float | int] = {REWARD_INFO_PREFIX + name: float(terms[name]) for name in REWARD_TERMS}
     info["termination_code"] = TERMINATION_CODES[reason]
     return info
 
