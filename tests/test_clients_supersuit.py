@@ -43,24 +43,21 @@ def test_each_agent_gets_its_own_terminal_observation():
 def test_supersuit_alone_has_no_seed_and_drops_truncation_and_last_infos():
     """The three faults of SuperSuit's SB3 chain that ``supersuit_sb3_vec_env`` fixes; when a
     SuperSuit release fixes them this test fails, and the wrapper can go."""
-    vec = _plain_chain(payload_drop_m=2e-4)
+    vec = _plain_chain()
     with pytest.raises(AttributeError, match="seed"):
         vec.seed(0)
     vec.reset()
     for a in _actions(12, N):
-        _, _, dones, infos = vec.step(a)
+        _, rewards, dones, infos = vec.step(a)
     assert dones.all() and not any("TimeLimit.truncated" in info for info in infos)
-    # The last step's infos are the reset's: an ending by payload_drop reads as code 0.
-    vec.venv.reset(seed=0)
-    for k, a in enumerate(_actions(12, N, seed=1)):
-        _, rewards, dones, infos = vec.step(np.sign(a))
-        if dones.any():
-            ended_at = k
-            break
-    assert ended_at < 11  # a termination (payload_drop, as the wrapper's test sees), not the time limit
-    assert all(info["termination_code"] == 0 for info in infos)
+    # The last step's infos are the automatic reset's: every reward term reads 0, though
+    # the step's reward (its effort term, at least) is not.
     assert all(info[f"reward_{t}"] == 0.0 for info in infos for t in transport_env.REWARD_TERMS)
-    assert rewards[0] != 0.0
+    assert (rewards != 0.0).all()
+
+
+def _reward_sum(info):
+    return sum(info[f"reward_{t}"] for t in transport_env.REWARD_TERMS)
 
 
 def test_wrapper_marks_the_time_limit_as_truncation_and_seeds():
@@ -72,30 +69,31 @@ def test_wrapper_marks_the_time_limit_as_truncation_and_seeds():
     assert np.array_equal(vec.reset(), first)  # seeded: the same layouts again
     assert not np.array_equal(first[:N], first[N:])  # copy i is seeded 5 + i
     for k, a in enumerate(_actions(12, 2 * N)):
-        _, _, dones, infos = vec.step(a)
+        _, rewards, dones, infos = vec.step(a)
         assert dones.all() == (k == 11)
     assert all(info["TimeLimit.truncated"] is True for info in infos)
     assert all(info["termination_code"] == 0 for info in infos)
+    # The last step's own infos: its reward terms, adding up to its reward.
+    for info, reward in zip(infos, rewards, strict=True):
+        assert info["reward_effort"] < 0.0
+        assert _reward_sum(info) == pytest.approx(reward, rel=1e-5)
 
 
-def test_wrapper_keeps_a_termination_a_termination():
-    # A 0.2 mm drop limit: full random torques end the episode by payload_drop (at step 2
-    # with these seeds), well before the time limit.
-    env = transport_env.parallel_env(**{**FIELDS, "max_cycles": 400}, payload_drop_m=2e-4)
-    vec = supersuit_sb3_vec_env(env)
+def test_wrapper_keeps_a_termination_a_termination(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT on the blow-up below
+    vec = supersuit_sb3_vec_env(transport_env.parallel_env(**FIELDS))
     vec.seed(0)
     vec.reset()
-    for k, a in enumerate(_actions(400, N, seed=1)):
-        _, rewards, dones, infos = vec.step(np.sign(a))
-        if dones.any():
-            ended_at = k
-            break
-    assert dones.all() and ended_at < 399
+    for a in _actions(3, N):
+        _, _, dones, _ = vec.step(a)
+        assert not dones.any()
+    # What a diverged integrator leaves behind: the env ends the episode as "unstable".
+    vec.venv.vec_envs[0].par_env.data.qvel[:] = np.nan
+    _, _, dones, infos = vec.step(_actions(1, N)[0])
+    assert dones.all()
     assert all(info["TimeLimit.truncated"] is False for info in infos)
-    code = transport_env.TERMINATION_CODES["payload_drop"]
+    code = transport_env.TERMINATION_CODES["unstable"]
     assert all(info["termination_code"] == code for info in infos)
-    # The last step's reward terms are kept too, and still add up to its reward.
-    assert sum(v for key, v in infos[0].items() if key.startswith("reward_")) == pytest.approx(rewards[0])
 
 
 def test_ppo_learns_on_n4_through_supersuit():
