@@ -20,7 +20,7 @@ import transport_env.cli
 from transport_env import ConfigError, TransportConfig
 from transport_env.geometry import plate_inertia
 from transport_env.soak import run_soak
-from transport_env.task import UNSTABLE
+from transport_env.task import UNSTABLE, termination_name
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo_r1.zip"
@@ -91,7 +91,7 @@ def test_random_in_limit_actions_never_end_unstable(n, shape):
             for obs, rew, *_ in steps[1:]:
                 assert all(np.isfinite(o).all() for o in obs.values())
                 assert all(math.isfinite(r) for r in rew.values())
-            reason = steps[-1][4]["robot_0"]["termination_reason"]
+            reason = termination_name(steps[-1][4]["robot_0"]["termination_code"])
             assert reason != UNSTABLE, (n, shape, seed)
             assert np.isfinite(env.state()).all()
 
@@ -102,7 +102,7 @@ def test_grasp_stretch_and_arm_stop_bounded_at_capacity_under_full_torque(n):
     config = TransportConfig(**payload("disk", n, mass_per_robot=0.4), duration_s=5.0)
     stats = {"stretch": 0.0, "past": -math.inf}
     steps = run(transport_env.TransportEnv(config), full_torque(n, n), seed=n, stats=stats)
-    assert steps[-1][4]["robot_0"]["termination_reason"] is None
+    assert termination_name(steps[-1][4]["robot_0"]["termination_code"]) is None
     assert stats["stretch"] < MAX_STRETCH_MM, stats
     assert stats["past"] <= MAX_PAST_STOP_RANDOM_DEG, stats
 
