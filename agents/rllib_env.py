@@ -45,10 +45,11 @@ from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from agents.env_copies import ConfigSource, episode_seed
+from transport_env import task
 from transport_env.config import TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.observation import OBS_FIELDS, observation_space
-from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
+from transport_env.task import REWARD_TERMS
 
 SOURCE_KEYS = ("scenario", "n_range", "duration_s", "reward", "target_speed_range")
 
@@ -68,20 +69,19 @@ def reward_terms(info: dict[str, Any]) -> dict[str, float]:
     nested = info.get("reward_terms")
     if isinstance(nested, dict):
         return {name: float(nested[name]) for name in REWARD_TERMS if name in nested}
-    return {name: float(info[f"reward_{name}"]) for name in REWARD_TERMS if f"reward_{name}" in info}
+    prefix = task.REWARD_INFO_PREFIX
+    return {name: float(info[prefix + name]) for name in REWARD_TERMS if prefix + name in info}
 
 
 def termination_name(info: dict[str, Any]) -> str | None:
     """The termination reason of an info as a name, or None (truncated or running): the
-    ``termination_reason`` string of v0, or a numeric ``termination_code`` (0 = none,
-    k = ``TERMINATION_REASONS[k - 1]``) where the env gives codes."""
+    ``termination_reason`` string of v0, or the numeric ``termination_code`` of the flat
+    infos (``task.termination_name``)."""
     reason = info.get("termination_reason")
     if isinstance(reason, str):
         return reason
     code = info.get("termination_code", reason)
-    if code is None or int(code) == 0:
-        return None
-    return TERMINATION_REASONS[int(code) - 1]
+    return None if code is None else task.termination_name(int(code))
 
 
 class TransportMultiAgentEnv(MultiAgentEnv):
