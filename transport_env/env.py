@@ -389,10 +389,11 @@ class TransportEnv(ParallelEnv):
             motion = task.PayloadMotion(v[:2], float(w[2]))
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
-        return task.reward_terms(
+        terms = task.reward_terms(
             motion, self._target_speed, self._gamma, act, arm_angles,
             self._arm_limit, self.config.reward, previous_actions=self._last_act,
         )
+        return {name: float(value) for name, value in terms.items()}
 
     def _action_array(self, actions: dict[str, Any]) -> np.ndarray:
         n_fields = len(ACTION_FIELDS)

@@ -69,34 +69,49 @@ def observation_space(config: TransportConfig) -> spaces.Box:
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
+NOISY_FIELDS: tuple[str, ...] = ("heading", "yaw_rate", "forward_speed", "arm_angle", "arm_rate")
+"""The measured quantities that carry sensor noise, in the order their draws are made."""
+_NOISE_STD = np.array([OBS_NOISE_STD[name] for name in NOISY_FIELDS])[:, None]
+
+
+def sensor_noise(rng: np.random.Generator, n: int, noise_scale: float) -> np.ndarray:
+    """(5, n) noise to add to ``NOISY_FIELDS`` of n robots, one draw of 5 n normals.
+
+    The serial env and the vector env both draw here, so one seed gives one stream."""
+    return noise_scale * _NOISE_STD * rng.standard_normal((len(NOISY_FIELDS), n))
+
+
 def build_observations(
     heading_rel: np.ndarray,
     yaw_rate: np.ndarray,
     forward_speed: np.ndarray,
     arm_angle: np.ndarray,
     arm_rate: np.ndarray,
-    target_speed: float,
+    target_speed: float | np.ndarray,
     space: spaces.Box,
-    noise_scale: float,
-    rng: np.random.Generator,
+    noise_scale: float = 0.0,
+    rng: np.random.Generator | None = None,
 ) -> np.ndarray:
-    """(N, len(OBS_FIELDS)) float32 observations, noisy if asked, clipped to ``space``."""
-    n = heading_rel.shape[0]
+    """(..., N, len(OBS_FIELDS)) float32 observations, noisy if asked, clipped to ``space``.
+
+    The measured fields are shaped (..., N): one team, or a batch of teams with leading
+    dims (``target_speed`` then broadcasts against (..., N), e.g. shaped (K, 1)). Noise
+    (``noise_scale > 0``, one team only) is drawn from ``rng`` by ``sensor_noise``."""
     if noise_scale > 0.0:
-        std = OBS_NOISE_STD
-        heading_rel = heading_rel + noise_scale * std["heading"] * rng.standard_normal(n)
-        yaw_rate = yaw_rate + noise_scale * std["yaw_rate"] * rng.standard_normal(n)
-        forward_speed = forward_speed + noise_scale * std["forward_speed"] * rng.standard_normal(n)
-        arm_angle = arm_angle + noise_scale * std["arm_angle"] * rng.standard_normal(n)
-        arm_rate = arm_rate + noise_scale * std["arm_rate"] * rng.standard_normal(n)
-    obs = np.empty((n, len(OBS_FIELDS)))
-    obs[:, OBS_INDEX["cos_heading"]] = np.cos(heading_rel)
-    obs[:, OBS_INDEX["sin_heading"]] = np.sin(heading_rel)
-    obs[:, OBS_INDEX["yaw_rate"]] = yaw_rate
-    obs[:, OBS_INDEX["forward_speed"]] = forward_speed
-    obs[:, OBS_INDEX["arm_angle"]] = arm_angle
-    obs[:, OBS_INDEX["arm_rate"]] = arm_rate
-    obs[:, OBS_INDEX["target_speed"]] = target_speed
+        noise = sensor_noise(rng, heading_rel.shape[-1], noise_scale)
+        heading_rel = heading_rel + noise[0]
+        yaw_rate = yaw_rate + noise[1]
+        forward_speed = forward_speed + noise[2]
+        arm_angle = arm_angle + noise[3]
+        arm_rate = arm_rate + noise[4]
+    obs = np.empty((*np.shape(heading_rel), len(OBS_FIELDS)))
+    obs[..., OBS_INDEX["cos_heading"]] = np.cos(heading_rel)
+    obs[..., OBS_INDEX["sin_heading"]] = np.sin(heading_rel)
+    obs[..., OBS_INDEX["yaw_rate"]] = yaw_rate
+    obs[..., OBS_INDEX["forward_speed"]] = forward_speed
+    obs[..., OBS_INDEX["arm_angle"]] = arm_angle
+    obs[..., OBS_INDEX["arm_rate"]] = arm_rate
+    obs[..., OBS_INDEX["target_speed"]] = target_speed
     # minimum/maximum rather than np.clip: for arrays this small the wrapper dominates.
     np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
     return obs.astype(np.float32)

@@ -183,13 +183,19 @@ class TransportPhysics:
         One gather of the core frames serves all of them; this is the per-step path.
         """
         d = self.data
-        r = d.xmat[self.core_body]
-        heading = np.arctan2(r[:, 3], r[:, 0])
-        v = d.qvel[self._root_lin_idx]
-        w_local = d.qvel[self._root_ang_idx]
-        forward = v[:, 0] * r[:, 0] + v[:, 1] * r[:, 3] + v[:, 2] * r[:, 6]
-        yaw_rate = w_local[:, 0] * r[:, 6] + w_local[:, 1] * r[:, 7] + w_local[:, 2] * r[:, 8]
-        return heading, yaw_rate, forward, d.qpos[self.arm_qpos], d.qvel[self.arm_dof], r[:, 8]
+        return self.proprioception_of(d.xmat, d.qpos, d.qvel)
+
+    def proprioception_of(self, xmat: np.ndarray, qpos: np.ndarray,
+                          qvel: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``proprioception`` read from arrays shaped like MjData's fields with any leading
+        batch dims (``mujoco.batch`` binds them (K, ...)); each result is (..., N)."""
+        r = xmat[..., self.core_body, :]
+        heading = np.arctan2(r[..., 3], r[..., 0])
+        v = qvel[..., self._root_lin_idx]
+        w_local = qvel[..., self._root_ang_idx]
+        forward = v[..., 0] * r[..., 0] + v[..., 1] * r[..., 3] + v[..., 2] * r[..., 6]
+        yaw_rate = w_local[..., 0] * r[..., 6] + w_local[..., 1] * r[..., 7] + w_local[..., 2] * r[..., 8]
+        return heading, yaw_rate, forward, qpos[..., self.arm_qpos], qvel[..., self.arm_dof], r[..., 8]
 
     def _core_xmat(self) -> np.ndarray:
         return self.data.xmat[self.core_body]
@@ -228,13 +234,17 @@ class TransportPhysics:
         """How far the payload's origin is below its start height, m (0 with no payload)."""
         if not self.grasp_enabled:
             return 0.0
-        return self.payload_initial_height - float(self.data.xpos[self.payload_body, 2])
+        return float(self.payload_drop_of(self.data.xpos))
+
+    def payload_drop_of(self, xpos: np.ndarray) -> np.ndarray:
+        """``payload_drop`` from an xpos array with any leading batch dims."""
+        if not self.grasp_enabled:
+            return np.zeros(xpos.shape[:-2])
+        return self.payload_initial_height - xpos[..., self.payload_body, 2]
 
     def payload_angular_velocity(self) -> np.ndarray:
         """World-frame angular velocity of the payload, rad/s."""
-        r = self.data.xmat[self.payload_body].reshape(3, 3)
-        w_local = self.data.qvel[self.payload_dof + 3 : self.payload_dof + 6]
-        return r @ w_local
+        return self.payload_motion()[1]
 
     def payload_com_velocity(self) -> np.ndarray:
         """World-frame velocity of the payload's centre of mass, m/s."""
@@ -243,15 +253,26 @@ class TransportPhysics:
     def payload_motion(self) -> tuple[np.ndarray, np.ndarray]:
         """(CoM velocity, angular velocity) of the payload, world frame."""
         d = self.data
-        w = self.payload_angular_velocity()
-        v = d.qvel[self.payload_dof : self.payload_dof + 3]
-        r = d.xipos[self.payload_body] - d.xpos[self.payload_body]
-        # v + w x r, written out: np.cross costs more than the rest of a step's reward.
-        v_com = np.array([
-            v[0] + w[1] * r[2] - w[2] * r[1],
-            v[1] + w[2] * r[0] - w[0] * r[2],
-            v[2] + w[0] * r[1] - w[1] * r[0],
-        ])
+        return self.payload_motion_of(d.xmat, d.qvel, d.xpos, d.xipos)
+
+    def payload_motion_of(self, xmat: np.ndarray, qvel: np.ndarray, xpos: np.ndarray,
+                          xipos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``payload_motion`` from MjData-shaped arrays with any leading batch dims:
+        ((..., 3), (..., 3))."""
+        r = xmat[..., self.payload_body, :]
+        dof = self.payload_dof
+        w_local = qvel[..., dof + 3 : dof + 6]
+        # R w_local and v + w x r written out: np.cross and small matmuls cost more than
+        # the rest of a step's reward, and the same sums serve one team and a batch.
+        w = np.stack([r[..., 3 * i] * w_local[..., 0] + r[..., 3 * i + 1] * w_local[..., 1]
+                      + r[..., 3 * i + 2] * w_local[..., 2] for i in range(3)], axis=-1)
+        v = qvel[..., dof : dof + 3]
+        arm = xipos[..., self.payload_body, :] - xpos[..., self.payload_body, :]
+        v_com = np.stack([
+            v[..., 0] + w[..., 1] * arm[..., 2] - w[..., 2] * arm[..., 1],
+            v[..., 1] + w[..., 2] * arm[..., 0] - w[..., 0] * arm[..., 2],
+            v[..., 2] + w[..., 0] * arm[..., 1] - w[..., 1] * arm[..., 0],
+        ], axis=-1)
         return v_com, w
 
     def grasp_forces(self) -> np.ndarray:

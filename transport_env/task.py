@@ -30,10 +30,15 @@ UNSTABLE_SPEED = 50.0
 
 @dataclass(frozen=True)
 class PayloadMotion:
-    """Planar payload motion, world frame, SI."""
+    """Planar payload motion, world frame, SI: one team, or a batch with leading dims.
 
-    velocity: np.ndarray  # (2,) CoM velocity
-    yaw_rate: float
+    Attributes:
+        velocity: (..., 2) CoM velocity.
+        yaw_rate: (...) rad/s.
+    """
+
+    velocity: np.ndarray
+    yaw_rate: float | np.ndarray
 
 
 def target_direction(heading: float) -> np.ndarray:
@@ -42,15 +47,20 @@ def target_direction(heading: float) -> np.ndarray:
 
 def reward_terms(
     motion: PayloadMotion,
-    target_speed: float,
-    target_heading: float,
+    target_speed: float | np.ndarray,
+    target_heading: float | np.ndarray,
     actions: np.ndarray,
     arm_angles: np.ndarray,
     arm_limit: float,
     weights: RewardWeights,
     previous_actions: np.ndarray | None = None,
-) -> dict[str, float]:
+) -> dict[str, np.ndarray]:
     """The team reward's terms; the reward is their sum, in ``REWARD_TERMS`` order.
+
+    One implementation serves one team and a batch of teams: with leading batch dims
+    ``...``, ``motion`` and the targets are shaped (...), ``actions`` (..., N, 3) and
+    ``arm_angles`` (..., N), and every term comes back shaped (...). The serial env and
+    ``transport_env.vector`` both call this.
 
     With u the target direction, v the payload CoM velocity, sigma =
     speed_scale * max(v_des, 0.05):
@@ -65,27 +75,31 @@ def reward_terms(
                      0 on an episode's first step, when there is none)
         arm_limit = -w_a * mean(clip((|phi|/phi_max - m) / (1 - m), 0, 1)^2)
     """
-    u = target_direction(target_heading)
     v = motion.velocity
-    along = float(v[0] * u[0] + v[1] * u[1])
-    lateral = float(u[0] * v[1] - u[1] * v[0])
-    sigma = weights.speed_scale * max(target_speed, MIN_SPEED_SCALE)
+    ux, uy = np.cos(target_heading), np.sin(target_heading)
+    along = v[..., 0] * ux + v[..., 1] * uy
+    lateral = ux * v[..., 1] - uy * v[..., 0]
+    sigma = weights.speed_scale * np.maximum(target_speed, MIN_SPEED_SCALE)
     # Without this weight a payload at rest has zero lateral velocity and collects the
     # whole direction term: a learner's best first policy would be to hold still.
-    full = weights.progress_saturation * target_speed
-    progress = 1.0 if target_speed < MIN_SPEED_SCALE else min(max(along / full, 0.0), 1.0)
+    slow = np.less(target_speed, MIN_SPEED_SCALE)
+    full = np.where(slow, 1.0, weights.progress_saturation * np.asarray(target_speed))
+    progress = np.where(slow, 1.0, np.minimum(np.maximum(along / full, 0.0), 1.0))
     margin = weights.arm_margin
     # Chattering is free under the other terms: a policy can dither its torques at a
     # few Hz while the payload averages them out. This term prices it (off by default).
-    rate = 0.0 if previous_actions is None else float(np.mean((actions - previous_actions) ** 2))
+    if previous_actions is None:
+        rate = np.zeros(np.shape(along))
+    else:
+        rate = np.mean((actions - previous_actions) ** 2, axis=(-2, -1))
     excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
-        "speed": weights.speed * math.exp(-(((along - target_speed) / sigma) ** 2)),
-        "direction": weights.direction * math.exp(-((lateral / sigma) ** 2)) * progress,
-        "yaw_rate": -weights.yaw_rate * motion.yaw_rate**2,
-        "effort": -weights.effort * float(np.vdot(actions, actions)) / actions.size,
+        "speed": weights.speed * np.exp(-(((along - target_speed) / sigma) ** 2)),
+        "direction": weights.direction * np.exp(-((lateral / sigma) ** 2)) * progress,
+        "yaw_rate": -weights.yaw_rate * np.square(motion.yaw_rate),
+        "effort": -weights.effort * np.mean(np.square(actions), axis=(-2, -1)),
         "action_rate": -weights.action_rate * rate,
-        "arm_limit": -weights.arm_limit * float(np.vdot(excess, excess)) / excess.size,
+        "arm_limit": -weights.arm_limit * np.mean(np.square(excess), axis=-1),
     }
 
 
@@ -94,6 +108,29 @@ def sum_terms(terms: dict[str, float]) -> float:
     for name in REWARD_TERMS:
         total += terms[name]
     return total
+
+
+def termination_code(
+    finite,
+    max_abs_velocity,
+    new_bad_acc_warnings,
+    min_uprightness,
+    payload_height_drop,
+    tip_cos: float,
+    payload_drop_limit: float,
+) -> np.ndarray:
+    """Why each episode must end now, as an int: 0 for none, else ``1 +`` the reason's
+    index in ``TERMINATION_REASONS``. Arguments are scalars or arrays of one shape (a
+    batch of teams); ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when
+    there is no payload. A NaN measurement can only come with ``finite`` False, and
+    ``unstable`` outranks the other reasons."""
+    unstable = ~np.asarray(finite) | (np.asarray(new_bad_acc_warnings) > 0) | ~(
+        np.asarray(max_abs_velocity) <= UNSTABLE_SPEED)
+    tipped = np.asarray(min_uprightness) < tip_cos
+    dropped = np.asarray(payload_height_drop) > payload_drop_limit
+    return np.where(unstable, 1 + TERMINATION_REASONS.index(UNSTABLE),
+                    np.where(tipped, 1 + TERMINATION_REASONS.index(TIP_OVER),
+                             np.where(dropped, 1 + TERMINATION_REASONS.index(PAYLOAD_DROP), 0)))
 
 
 def termination_reason(
@@ -105,14 +142,7 @@ def termination_reason(
     tip_cos: float,
     payload_drop_limit: float,
 ) -> str | None:
-    """The named reason the episode must end now, or None.
-
-    ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when there is no payload.
-    """
-    if not finite or new_bad_acc_warnings > 0 or not max_abs_velocity <= UNSTABLE_SPEED:
-        return UNSTABLE
-    if min_uprightness < tip_cos:
-        return TIP_OVER
-    if payload_height_drop > payload_drop_limit:
-        return PAYLOAD_DROP
-    return None
+    """The named reason the episode must end now, or None (``termination_code`` of one team)."""
+    code = int(termination_code(finite, max_abs_velocity, new_bad_acc_warnings, min_uprightness,
+                                payload_height_drop, tip_cos, payload_drop_limit))
+    return None if code == 0 else TERMINATION_REASONS[code - 1]

@@ -1,0 +1,120 @@
+"""The vector env (``transport_env.vector``) against the serial env, copy by copy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from transport_env import task
+from transport_env.env import TransportEnv
+from transport_env.errors import ActionError, ConfigError
+from transport_env.scenarios import get_scenario, paper_config
+from transport_env.vector import TransportBatch, TransportVectorEnv, assign_copies, config_source
+
+TOLERANCE = 1e-12
+
+
+def eventful(seed: int):
+    """robust's episodes, cut to 0.3 s and given events: limp motors, a mass change, a
+    schedule of legs and sensor noise, by seed."""
+    config = get_scenario("robust").config(seed).replace(duration_s=0.3)
+    kind = seed % 4
+    if kind == 0:
+        return config.replace(motor_failures=({"robot": 1, "time_s": 0.05},))
+    if kind == 1:
+        return config.replace(mass_change={"time_s": 0.1, "factor": 0.5})
+    if kind == 2:
+        legs = ({"start_s": 0.0, "target_speed": config.target_speed,
+                 "target_heading_deg": config.target_heading_deg},
+                {"start_s": 0.12, "target_speed": 0.1, "target_heading_deg": config.target_heading_deg + 60})
+        return config.replace(schedule=legs)
+    return config.replace(obs_noise=1.0)
+
+
+def serial_twin(group: TransportBatch, k: int) -> TransportEnv:
+    env = TransportEnv(group.configs[k])
+    env.reset(seed=int(group.seeds[k]))
+    return env
+
+
+def test_vector_matches_serial_for_mixed_n_with_events():
+    venv = TransportVectorEnv(eventful, copies={2: 2, 3: 2, 5: 3}, seed=3, nthread=2)
+    obs, _ = venv.reset()
+    twins = [[serial_twin(g, k) for k in range(g.num_envs)] for g in venv.groups]
+    rng = np.random.default_rng(0)
+    worst_obs = worst_reward = 0.0
+    ends = 0
+    layouts = set()
+    kinds = set()
+    for _ in range(75):  # 0.75 s: each copy ends and autoresets twice
+        actions = rng.uniform(-1.2, 1.2, (venv.num_envs, 3)).astype(np.float32)
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        slot = 0
+        for g, envs in zip(venv.groups, twins, strict=True):
+            layouts.update(g._layouts)
+            kinds.update(int(seed) % 4 for seed in g.seeds)
+            for k, env in enumerate(envs):
+                rows = slice(slot, slot + g.n)
+                s_obs, s_rew, s_term, s_trunc, s_info = env.step(dict(zip(env.possible_agents, actions[rows],
+                                                                          strict=True)))
+                first = env.possible_agents[0]
+                ended = s_term[first] or s_trunc[first]
+                seen = info["final_obs"][rows] if ended else obs[rows]
+                worst_obs = max(worst_obs, np.abs(np.stack(list(s_obs.values())) - seen).max())
+                worst_reward = max(worst_reward, np.abs(reward[rows] - s_rew[first]).max())
+                for name in task.REWARD_TERMS:
+                    serial_term = s_info[first]["reward_terms"][name]
+                    assert abs(info["reward_terms"][name][slot] - serial_term) <= TOLERANCE
+                assert (terminated[rows] == s_term[first]).all() and (truncated[rows] == s_trunc[first]).all()
+                if ended:
+                    ends += 1
+                    envs[k] = serial_twin(g, k)
+                else:
+                    # The trajectory itself: bit for bit.
+                    assert np.array_equal(g.qpos[k], env.data.qpos)
+                    assert np.array_equal(g.qvel[k], env.data.qvel)
+                slot += g.n
+    assert worst_obs <= TOLERANCE and worst_reward <= TOLERANCE
+    assert ends >= 2 * venv.n_copies
+    assert kinds == {0, 1, 2, 3}  # every kind of event was run
+    assert len(layouts) >= 2  # payloads of one N with different MjData layouts were mixed
+
+
+def test_autoreset_gives_the_next_episodes_first_observation():
+    group = TransportBatch(paper_config().replace(duration_s=0.05), 8, 2, seed=1, nthread=1)
+    group.reset()
+    zero = np.zeros((2, 8, 3))
+    for _ in range(4):
+        group.step(zero)
+    obs, _, terminated, truncated, info = group.step(zero)
+    assert truncated.all() and not terminated.any() and info["_final_obs"].all()
+    for k in range(2):
+        env = TransportEnv(group.configs[k])
+        first, _ = env.reset(seed=int(group.seeds[k]))
+        assert np.array_equal(np.stack(list(first.values())), obs[k])
+        assert not np.array_equal(info["final_obs"][k], obs[k])
+
+
+def test_copies_follow_the_suites_n_distribution_without_padding():
+    copies = assign_copies(config_source("random-medium"), 16)
+    assert set(copies) == {5, 6, 7, 8} and sum(copies.values()) == 16
+    assert all(c == 4 for c in copies.values())  # N uniform in 5-8
+    venv = TransportVectorEnv("random-medium", num_envs=8, nthread=1)
+    obs, _ = venv.reset(seed=0)
+    assert venv.num_envs == sum(n * c for n, c in venv.copies.items()) == obs.shape[0]
+    assert np.allclose(obs[:, 0] ** 2 + obs[:, 1] ** 2, 1.0, atol=1e-6)  # every slot a real robot
+    for g in venv.groups:
+        assert all(c.n_robots == g.n for c in g.configs)
+
+
+def test_bad_actions_and_unsupported_configs_are_refused():
+    group = TransportBatch("paper", 8, 2, nthread=1)
+    group.reset(seed=0)
+    with pytest.raises(ActionError, match="shape"):
+        group.step(np.zeros((2, 7, 3)))
+    bad = np.zeros((2, 8, 3))
+    bad[1, 3, 2] = np.nan
+    with pytest.raises(ActionError, match="copy 1 robot 3"):
+        group.step(bad)
+    with pytest.raises(ConfigError, match="wheel_rolling_resistance"):
+        TransportBatch("mass-change", 8, 1, nthread=1).reset(seed=0)

@@ -1,0 +1,601 @@
+"""Batched transport: K copies of the task stepped in lockstep on ``mujoco.batch``.
+
+``TransportBatch`` runs K copies of one N on ``mujoco.batch.Batch``es (one per MjData
+layout; a fixed scenario has one) and speaks arrays: observations (K, N, 7), actions
+(K, N, 3), rewards, terminations and truncations (K,). ``TransportVectorEnv`` groups
+batches of several N behind Gymnasium's ``VectorEnv`` over every robot of every copy:
+one agent slot per robot, for single-agent learners with one shared policy.
+
+Same physics, same task. Each copy keeps a ``TransportEnv`` as its *shell*: its config,
+its compiled model (the batch runs copy k on shell k's model through
+``Batch.set_models``), its seeded generator, and its ``reset``, which draws the layout
+and makes the first observation exactly as the serial env does. The physics state is
+then copied into the copy's row of the batch. A step reads the batch's bound fields
+and computes observations, rewards, terminations and events with the functions the
+serial env calls (``TransportPhysics.proprioception_of``/``payload_motion_of``,
+``observation.build_observations``, ``task.reward_terms``, ``task.termination_code``),
+on arrays with a leading copy axis: no Python loop over copies or robots, except over
+the copies that ended (their resets), that carry sensor noise (one draw each from their
+own generator, so that each copy's stream is the serial env's), or whose payload mass
+changes this step. ``tests/test_vector.py`` holds trajectories bit-identical to the
+serial env's, and observations and rewards within 1e-12.
+
+Autoreset: Gymnasium's *same-step* mode (``AutoresetMode.SAME_STEP``). The step that
+ends a copy's episode returns the reward, ``terminated``/``truncated`` of that episode
+and, in place of its last observation, the first observation of the copy's next
+episode; the last observation is in ``infos["final_obs"]`` (rows where
+``infos["_final_obs"]`` is True). This is what stable-baselines3 expects.
+
+Seeds. ``reset(seed=s)`` gives copy k (counted over all N groups) the seed ``s + k``.
+Its episodes draw seeds ``episode_seed(s + k, i)`` for i = 0, 1, ...; a draw whose
+config (``scenario(seed)``) has another N than the copy's is skipped, so every episode
+a copy runs is an episode of the scenario, seed and all: ``TransportEnv(
+scenario(seed)).reset(seed=seed)`` followed by the same actions reproduces it.
+
+Mixed N. A copy keeps one N for its life. ``assign_copies`` splits K copies over the N
+of the scenario in proportion to how often the scenario draws each N (estimated from
+``ASSIGNMENT_SAMPLES`` seeds; largest remainders), so no slot is padding: there are
+exactly ``sum_k N_k`` agent slots. Within one N the payload's shape may change the MjData
+layout (a polygon's mesh adds bounding-volume nodes); copies are then spread over one
+batch per layout, each stepping only the rows that hold its layout.
+
+Not supported (refused with ``ConfigError``): ``robot.wheel_rolling_resistance > 0``,
+whose moment the serial env recomputes from the wheel contacts before every physics
+substep, which ``mujoco.batch`` does not expose; ``grasp_enabled=False``; copies of one
+N with different ``frame_skip``.
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import math
+import os
+from collections.abc import Callable
+from types import SimpleNamespace
+from typing import Any
+
+import mujoco
+import mujoco.batch
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from transport_env import task
+from transport_env.config import TransportConfig
+from transport_env.env import ACTION_FIELDS, TransportEnv
+from transport_env.errors import ActionError, ConfigError
+from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
+from transport_env.scenarios import Scenario, get_scenario
+
+ConfigFn = Callable[[int], TransportConfig]
+
+ASSIGNMENT_SAMPLES = 512
+"""Seeds drawn to estimate how often a scenario draws each N (``assign_copies``)."""
+MAX_DRAWS = 100_000
+"""A copy gives up finding an episode of its N after this many seed draws in a row."""
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+_UNSTABLE = 1 + task.TERMINATION_REASONS.index(task.UNSTABLE)
+_WEIGHT_FIELDS = ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit", "speed_scale",
+                  "arm_margin", "progress_saturation")
+
+
+def episode_seed(copy_seed: int, episode: int) -> int:
+    """Seed of a copy's ``episode``-th seed draw (0-based), derived from the copy's seed.
+
+    SeedSequence mixes (copy_seed, episode) so that neighbouring copies and episodes get
+    unrelated streams. The result is a uint32; evaluation uses small seeds (0, 1, ...),
+    so a training episode repeats a given evaluation episode with probability ~2e-10.
+    """
+    return int(np.random.SeedSequence([copy_seed, episode]).generate_state(1)[0])
+
+
+def config_source(scenario: str | Scenario | TransportConfig | ConfigFn) -> ConfigFn:
+    """seed -> TransportConfig from a scenario or suite name, a JSON path, a ``Scenario``,
+    one fixed ``TransportConfig``, or any such callable."""
+    if isinstance(scenario, TransportConfig):
+        return lambda seed: scenario
+    if isinstance(scenario, str):
+        scenario = get_scenario(scenario)
+    if isinstance(scenario, Scenario):
+        return scenario.config
+    if callable(scenario):
+        return scenario
+    raise ConfigError(f"scenario must be a name, a Scenario, a TransportConfig or seed -> config, "
+                      f"got {scenario!r}")
+
+
+def default_nthread() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def assign_copies(source: ConfigFn, num_envs: int, samples: int = ASSIGNMENT_SAMPLES) -> dict[int, int]:
+    """Copies per N: ``num_envs`` split in proportion to how often ``source`` draws each N
+    over seeds 0 .. samples - 1, by largest remainders (ties to the smaller N)."""
+    if num_envs < 1:
+        raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+    drawn = [source(seed).n_robots for seed in range(samples)]
+    ns, counts = np.unique(drawn, return_counts=True)
+    if len(ns) == 1:
+        return {int(ns[0]): num_envs}
+    share = counts / counts.sum() * num_envs
+    base = np.floor(share).astype(int)
+    order = np.argsort(-(share - base), kind="stable")
+    base[order[: num_envs - base.sum()]] += 1
+    return {int(n): int(c) for n, c in zip(ns, base, strict=True) if c > 0}
+
+
+def _layout_key(model: mujoco.MjModel) -> tuple[int, ...]:
+    # What MjData's layout depends on that differs between the payloads of one N.
+    return tuple(int(getattr(model, name)) for name in ("nq", "nv", "nu", "nbody", "ngeom", "nsite",
+                                                         "neq", "nbvh", "nbvhdynamic", "narena")
+                 if hasattr(model, name))
+
+
+class _Layout:
+    """One ``mujoco.batch.Batch`` of a group, holding the rows of one MjData layout."""
+
+    def __init__(self, model: mujoco.MjModel, nsim: int, nthread: int):
+        self.idle_model = _copy.copy(model)  # for rows that live in another layout
+        self.batch = mujoco.batch.Batch(model, nsim, nthread)
+        b = self.batch
+        # Bound once, before any call: a derived field bound between calls reads zero.
+        self.fields = {name: b.bind(name) for name in ("qpos", "qvel", "ctrl", "time", "xmat", "xpos",
+                                                       "xipos")}
+        self.models: list[mujoco.MjModel] = [self.idle_model] * nsim
+        self.rows = np.zeros(nsim, dtype=bool)
+        self.dirty = True
+
+
+class TransportBatch:
+    """K copies of one N, stepped together; see the module docstring.
+
+    Args:
+        scenario: per-episode configs (see ``config_source``); episodes of other N are
+            skipped.
+        n_robots: the N of every copy.
+        num_envs: K.
+        seed: copy k starts at ``seed + first_copy + k``.
+        nthread: threads of each ``mujoco.batch.Batch`` (default: the available cores).
+        first_copy: index of copy 0 among all copies (its seed offset).
+        first_fractions: per copy, the share of its first episode's duration to run
+            after each seed (staggering; None: whole episodes).
+
+    Attributes after ``reset``: ``configs`` (each copy's episode config), ``seeds``
+    (each copy's episode seed), ``shells`` (each copy's ``TransportEnv``).
+    """
+
+    def __init__(self, scenario, n_robots: int, num_envs: int, seed: int = 0, nthread: int | None = None,
+                 first_copy: int = 0, first_fractions=None):
+        self.source = config_source(scenario)
+        self.n = int(n_robots)
+        self.num_envs = int(num_envs)
+        if self.num_envs < 1:
+            raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+        self.nthread = default_nthread() if nthread is None else int(nthread)
+        self.first_copy = int(first_copy)
+        k = self.num_envs
+        self.first_fractions = np.ones(k) if first_fractions is None else np.asarray(first_fractions, float)
+        self.shells: list[TransportEnv | None] = [None] * k
+        self.configs: list[TransportConfig | None] = [None] * k
+        self.seeds = np.zeros(k, dtype=np.int64)
+        self._copy_seed = np.zeros(k, dtype=np.int64)
+        self._draws = np.zeros(k, dtype=np.int64)
+        self._episodes = np.zeros(k, dtype=np.int64)
+        self._layouts: dict[tuple, _Layout] = {}
+        self._layout_of: list[tuple | None] = [None] * k
+        self.physics = None  # a TransportPhysics of this N: the index arrays of every copy
+        self.frame_skip: int | None = None
+        self.reseed(seed)
+        # Per-copy episode constants (rows refreshed at each reset).
+        n = self.n
+        self._fail_time = np.full((k, n), math.inf)
+        self._mass_time = np.full(k, math.inf)
+        self._mass_factor = np.ones(k)
+        self._mass_pending = np.zeros(k, dtype=bool)
+        self._leg_start = np.full((k, 1), math.inf)
+        self._leg_speed = np.zeros((k, 1))
+        self._leg_heading = np.zeros((k, 1))
+        self._max_steps = np.zeros(k, dtype=np.int64)
+        self._tip_cos = np.zeros(k)
+        self._drop_limit = np.zeros(k)
+        self._arm_limit = np.zeros((k, 1))
+        self._noise = np.zeros(k)
+        self._weights: list = [None] * k
+        # Episode state.
+        self.steps = np.zeros(k, dtype=np.int64)
+        self._bad_acc = np.zeros(k, dtype=np.int64)
+        self._last_obs = np.zeros((k, n, len(OBS_FIELDS)), dtype=np.float32)
+        self._last_act = np.zeros((k, n, len(ACTION_FIELDS)))
+        self._first = np.ones(k, dtype=bool)
+        self._failed_sims = np.zeros(k, dtype=bool)
+        self.target_speed = np.zeros(k)
+        self.target_heading = np.zeros(k)
+        self._views: dict[str, np.ndarray] = {}
+        self._space = None
+        self._weights_all = None
+
+    # ------------------------------------------------------------------ seeding
+    def reseed(self, seed: int) -> None:
+        """Restart every copy's seed stream at ``seed + first_copy + k`` (from the next reset)."""
+        self._copy_seed[:] = int(seed) + self.first_copy + np.arange(self.num_envs)
+        self._draws[:] = 0
+        self._episodes[:] = 0
+
+    def _next_episode(self, k: int) -> tuple[int, TransportConfig]:
+        for _ in range(MAX_DRAWS):
+            seed = episode_seed(int(self._copy_seed[k]), int(self._draws[k]))
+            self._draws[k] += 1
+            config = self.source(seed)
+            if config.n_robots == self.n:
+                break
+        else:
+            raise ConfigError(f"the scenario drew no episode with n_robots={self.n} in {MAX_DRAWS} seeds")
+        fraction = self.first_fractions[k]
+        if self._episodes[k] == 0 and fraction < 1.0:
+            config = config.replace(duration_s=max(config.control_dt, fraction * config.duration_s))
+        self._episodes[k] += 1
+        return seed, config
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None) -> np.ndarray:
+        """Start every copy's next episode (``seed``: reseed first); (K, N, 7) observations."""
+        if seed is not None:
+            self.reseed(seed)
+        obs = np.empty_like(self._last_obs)
+        self._reset_copies(np.arange(self.num_envs), obs)
+        self._refresh_views()
+        return obs
+
+    def _reset_copies(self, ids: np.ndarray, obs: np.ndarray) -> None:
+        for k in ids:
+            seed, config = self._next_episode(int(k))
+            shell = self._shell(int(k), config)
+            first, _ = shell.reset(seed=seed)
+            obs[k] = np.stack(list(first.values()))
+            self.seeds[k] = seed
+            layout = self._place(int(k), shell)
+            mujoco.mj_getState(shell.model, shell.data, layout.batch.state[k], _STATE)
+            self._bad_acc[k] = layout.batch.warning[k, _BADQACC, 1]
+        self._last_obs[ids] = obs[ids]
+        self.steps[ids] = 0
+        self._first[ids] = True
+        self._failed_sims[ids] = False
+        self._weights_all = self._stack_weights()
+        self._sync_models()
+
+    def _shell(self, k: int, config: TransportConfig) -> TransportEnv:
+        """Copy k's TransportEnv for ``config``: kept while the config repeats (a fixed
+        scenario), rebuilt when it changes (a suite: ~5 ms against seconds of stepping)."""
+        shell = self.shells[k]
+        if shell is None or config != self.configs[k]:
+            self._check(config)
+            shell = TransportEnv(config)
+            self.shells[k] = shell
+            if self.physics is None:
+                self.physics = shell.physics
+                self.frame_skip = config.frame_skip
+                self._space = observation_space(config)
+                self._action_idx = shell.physics.actuators.ravel()
+            elif config.frame_skip != self.frame_skip:
+                raise ConfigError(f"every episode of n_robots={self.n} must have one frame_skip "
+                                  f"(control_dt / physics_dt); got {config.frame_skip} and {self.frame_skip}")
+        self.configs[k] = config
+        self._episode_constants(k, config)
+        return shell
+
+    def _check(self, config: TransportConfig) -> None:
+        if config.robot.wheel_rolling_resistance != 0.0:
+            raise ConfigError("robot.wheel_rolling_resistance must be 0 in the vector env (the serial env "
+                              "recomputes it from wheel contacts every physics step, which mujoco.batch "
+                              f"does not expose), got {config.robot.wheel_rolling_resistance}")
+        if not config.grasp_enabled:
+            raise ConfigError("grasp_enabled must be true in the vector env")
+
+    def _place(self, k: int, shell: TransportEnv) -> _Layout:
+        """The batch of copy k's MjData layout (made on first need), with k's row in it."""
+        key = _layout_key(shell.model)
+        layout = self._layouts.get(key)
+        if layout is None:
+            layout = self._layouts[key] = _Layout(shell.model, self.num_envs, self.nthread)
+        old = self._layout_of[k]
+        if old is not None and old != key:
+            previous = self._layouts[old]
+            previous.rows[k] = False
+            previous.models[k] = previous.idle_model
+            previous.dirty = True
+        self._layout_of[k] = key
+        layout.rows[k] = True
+        layout.models[k] = shell.model
+        layout.dirty = True
+        return layout
+
+    def _sync_models(self) -> None:
+        # set_models is ~20 us: the batch reads the shells' models, which resets edit
+        # (grasp sites) and mass changes edit (payload mass).
+        for layout in self._layouts.values():
+            if layout.dirty:
+                layout.batch.set_models(layout.models)
+                layout.dirty = False
+
+    def _episode_constants(self, k: int, config: TransportConfig) -> None:
+        self._fail_time[k] = math.inf
+        for failure in config.motor_failures:
+            self._fail_time[k, failure.robot] = min(self._fail_time[k, failure.robot], failure.time_s)
+        change = config.mass_change
+        self._mass_time[k] = math.inf if change is None else change.time_s
+        self._mass_factor[k] = 1.0 if change is None else change.factor
+        self._mass_pending[k] = change is not None
+        legs = config.schedule or ()
+        starts = [leg.start_s for leg in legs] or [0.0]
+        speeds = [leg.target_speed for leg in legs] or [config.target_speed]
+        headings = [math.radians(leg.target_heading_deg) for leg in legs] or [config.target_heading]
+        if len(starts) > self._leg_start.shape[1]:
+            grow = len(starts) - self._leg_start.shape[1]
+            self._leg_start = np.pad(self._leg_start, ((0, 0), (0, grow)), constant_values=math.inf)
+            self._leg_speed = np.pad(self._leg_speed, ((0, 0), (0, grow)))
+            self._leg_heading = np.pad(self._leg_heading, ((0, 0), (0, grow)))
+        self._leg_start[k] = math.inf
+        self._leg_start[k, : len(starts)] = starts
+        self._leg_speed[k, : len(speeds)] = speeds
+        self._leg_heading[k, : len(headings)] = headings
+        self.target_speed[k], self.target_heading[k] = speeds[0], headings[0]
+        self._max_steps[k] = config.max_steps
+        self._tip_cos[k] = math.cos(math.radians(config.tip_angle_deg))
+        self._drop_limit[k] = config.payload_drop_m
+        self._arm_limit[k] = config.robot.arm_limit
+        self._noise[k] = config.obs_noise
+        self._weights[k] = config.reward
+
+    def _stack_weights(self):
+        """One ``RewardWeights`` if every copy shares it, else its fields as arrays."""
+        first = self._weights[0]
+        if all(w == first for w in self._weights):
+            return first
+        values = {f: np.array([getattr(w, f) for w in self._weights]) for f in _WEIGHT_FIELDS}
+        values["arm_margin"] = values["arm_margin"][:, None]  # it meets (K, N) arm angles
+        return SimpleNamespace(**values)
+
+    # ------------------------------------------------------------------ views
+    def _refresh_views(self) -> None:
+        """Point the step's inputs at the batch fields: the bound arrays themselves when
+        one batch holds every copy, else a gather of each batch's rows."""
+        layouts = [lay for lay in self._layouts.values() if lay.rows.any()]
+        self._active = layouts
+        self._single = len(layouts) == 1 and layouts[0].rows.all()
+        if self._single:
+            lay = layouts[0]
+            self._views = dict(lay.fields)
+            self._views["bad_acc"] = lay.batch.warning[:, _BADQACC, 1]
+            return
+        self._views = {name: np.zeros(arr.shape, arr.dtype)
+                       for name, arr in layouts[0].fields.items()}
+        self._views["bad_acc"] = np.zeros(self.num_envs, dtype=np.int64)
+        self._gather()
+
+    def _gather(self) -> None:
+        v = self._views
+        for lay in self._active:
+            rows = lay.rows
+            for name, arr in lay.fields.items():
+                v[name][rows] = arr[rows]
+            v["bad_acc"][rows] = lay.batch.warning[rows, _BADQACC, 1]
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: np.ndarray):
+        """Step every copy with (K, N, 3) actions in [-1, 1] (clipped).
+
+        Returns ``(obs, reward, terminated, truncated, info)``: obs (K, N, 7) float32,
+        the rest (K,); ``info`` holds ``reward_terms`` (name -> (K,)), ``termination_code``
+        (K,) (0: none, else 1 + index in ``task.TERMINATION_REASONS``), ``seed`` (the
+        stepped episode's seed), and ``final_obs``/``_final_obs`` (same-step autoreset).
+        """
+        act = np.array(actions, dtype=float)
+        k, n = self.num_envs, self.n
+        if act.shape != (k, n, len(ACTION_FIELDS)):
+            raise ActionError(f"actions must have shape ({k}, {n}, {len(ACTION_FIELDS)}) "
+                              f"({', '.join(ACTION_FIELDS)} per robot), got {act.shape}")
+        if not math.isfinite(act.sum()):
+            bad = np.argwhere(~np.isfinite(act))[0]
+            raise ActionError(f"actions must be finite; copy {bad[0]} robot {bad[1]} has "
+                              f"{act[bad[0], bad[1]].tolist()}")
+        np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)
+        v = self._views
+        time_now = v["time"].copy() if self._single else v["time"]
+        # Events, as TransportEnv._apply_events: limp motors, then the payload's mass.
+        act[time_now[:, None] >= self._fail_time - 1e-9] = 0.0
+        changing = self._mass_pending & (time_now >= self._mass_time - 1e-9)
+        if changing.any():
+            for c in np.flatnonzero(changing):
+                self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
+                self._layouts[self._layout_of[c]].dirty = True
+            self._mass_pending &= ~changing
+            self._sync_models()
+        self._physics_step(act)
+
+        phys = self.physics
+        self.steps += 1
+        legs = (self._leg_start <= v["time"][:, None] + 1e-9).sum(axis=1) - 1
+        rows = np.arange(k)
+        self.target_speed = self._leg_speed[rows, legs]
+        self.target_heading = self._leg_heading[rows, legs]
+        bad_acc = v["bad_acc"].astype(np.int64)
+        qpos, qvel = v["qpos"], v["qvel"]
+        finite = np.isfinite(qpos.sum(axis=1)) & np.isfinite(qvel.sum(axis=1)) & ~self._failed_sims
+        with np.errstate(invalid="ignore"):
+            heading, yaw_rate, forward, arm, arm_rate, upright = phys.proprioception_of(v["xmat"], qpos, qvel)
+            code = task.termination_code(finite, np.abs(qvel).max(axis=1), bad_acc - self._bad_acc,
+                                         upright.min(axis=1), phys.payload_drop_of(v["xpos"]),
+                                         self._tip_cos, self._drop_limit)
+        self._bad_acc = bad_acc
+        unstable = code == _UNSTABLE
+        heading_rel = heading - self.target_heading[:, None]
+        measured = (heading_rel, yaw_rate, forward, arm, arm_rate)
+        noisy = np.flatnonzero((self._noise > 0.0) & ~unstable)
+        if noisy.size:
+            measured = np.stack(measured)
+            for c in noisy:  # each copy's own generator, in the serial env's order
+                measured[:, c] += sensor_noise(self.shells[c]._rng, n, float(self._noise[c]))
+        obs = build_observations(*measured, self.target_speed[:, None], self._space)
+        vel, omega = phys.payload_motion_of(v["xmat"], qvel, v["xpos"], v["xipos"])
+        previous = np.where(self._first[:, None, None], act, self._last_act)
+        terms = task.reward_terms(task.PayloadMotion(vel[:, :2], omega[:, 2]), self.target_speed,
+                                  self.target_heading, act, arm, self._arm_limit, self._weights_all,
+                                  previous_actions=previous)
+        if unstable.any():
+            obs[unstable] = self._last_obs[unstable]
+            for value in terms.values():
+                value[unstable] = 0.0
+        reward = task.sum_terms(terms)
+        self._last_act = act
+        self._first[:] = False
+        self._last_obs = obs
+        terminated = code > 0
+        truncated = ~terminated & (self.steps >= self._max_steps)
+        done = terminated | truncated
+        info = {"reward_terms": terms, "termination_code": code, "seed": self.seeds.copy(),
+                "_final_obs": done}
+        if done.any():
+            info["final_obs"] = obs.copy()
+            obs = obs.copy()
+            ended = np.flatnonzero(done)
+            self._reset_copies(ended, obs)
+            self._refresh_views()
+        return obs, reward, terminated, truncated, info
+
+    def _physics_step(self, act: np.ndarray) -> None:
+        flat = act.reshape(self.num_envs, -1)
+        skip = self.frame_skip
+        for lay in self._active:
+            try:
+                if self._single:
+                    lay.fields["ctrl"][:, self._action_idx] = flat
+                    lay.batch.step(nstep=skip)
+                else:
+                    ids = np.flatnonzero(lay.rows)
+                    lay.fields["ctrl"][np.ix_(ids, self._action_idx)] = flat[ids]
+                    lay.batch.step(ids, nstep=skip)
+            except mujoco.batch.SimulationError as exc:
+                # Those copies kept their state; they end "unstable", as a blow-up does.
+                self._failed_sims[exc.ids] = True
+        if not self._single:
+            self._gather()
+
+    # ------------------------------------------------------------------ inspection
+    @property
+    def qpos(self) -> np.ndarray:
+        """(K, nq) every copy's generalised positions now (a copy)."""
+        return self._views["qpos"].copy()
+
+    @property
+    def qvel(self) -> np.ndarray:
+        """(K, nv) every copy's generalised velocities now (a copy)."""
+        return self._views["qvel"].copy()
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        """One agent's ``Box(7,)``."""
+        return self._space
+
+    def get_data(self, k: int) -> mujoco.MjData:
+        """Copy k's state as a fresh ``MjData`` of its model, forward-computed (for
+        rendering or ``mj_`` functions; not the hot path)."""
+        lay = self._layouts[self._layout_of[k]]
+        data = mujoco.MjData(self.shells[k].model)
+        mujoco.mj_setState(self.shells[k].model, data, lay.batch.state[k], _STATE)
+        mujoco.mj_forward(self.shells[k].model, data)
+        return data
+
+
+class TransportVectorEnv(VectorEnv):
+    """Every robot of K transport copies as one Gymnasium ``VectorEnv`` slot.
+
+    Slots run group by group (ascending N), copy by copy, robot by robot: copy c of
+    the group of N owns ``N`` consecutive slots. ``num_envs = sum_k N_k``; every slot is
+    a real robot. Each slot observes its robot's ``Box(7,)`` and acts with ``Box(-1, 1,
+    (3,))``; its reward is its team's reward, and all robots of a copy end together.
+    Autoreset is same-step (module docstring): ``infos["final_obs"]`` (S, 7) holds the
+    last observations of the slots whose ``infos["_final_obs"]`` is True.
+
+    Args:
+        scenario: per-episode configs (``config_source``).
+        num_envs: K, the env copies (not the slots).
+        copies: {N: copies} instead of ``assign_copies(scenario, num_envs)``.
+        seed: base seed (copy k: ``seed + k``); ``reset(seed=...)`` replaces it.
+        nthread: threads per batch (default: the available cores).
+        stagger: cut copy k's first episode after each seed to (k + 1) / K of its
+            duration, so the copies' episodes spread in phase (as ``agents.vec_env``).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, scenario="paper", num_envs: int = 32, copies: dict[int, int] | None = None,
+                 seed: int = 0, nthread: int | None = None, stagger: bool = False):
+        source = config_source(scenario)
+        copies = copies or assign_copies(source, num_envs)
+        total = sum(copies.values())
+        self.groups: list[TransportBatch] = []
+        start = 0
+        for n in sorted(copies):
+            fractions = ((start + np.arange(copies[n]) + 1) / total if stagger else None)
+            self.groups.append(TransportBatch(source, n, copies[n], seed, nthread, start, fractions))
+            start += copies[n]
+        self.n_copies = total
+        self.copies = dict(copies)
+        widths = [g.n * g.num_envs for g in self.groups]
+        self._bounds = np.concatenate([[0], np.cumsum(widths)])
+        self.num_envs = int(self._bounds[-1])
+        # (S,) copy index (global) of every slot, for per-copy -> per-slot broadcasts.
+        self.slot_copy = np.repeat(np.arange(total), [g.n for g in self.groups for _ in range(g.num_envs)])
+        self._seed = seed
+        self._started = False
+        one = observation_space(TransportConfig())
+        low, high = one.low, one.high
+        self.single_observation_space = one
+        self.single_action_space = spaces.Box(-1.0, 1.0, (len(ACTION_FIELDS),), dtype=np.float32)
+        self.observation_space = spaces.Box(np.tile(low, (self.num_envs, 1)),
+                                            np.tile(high, (self.num_envs, 1)), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, len(ACTION_FIELDS)), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start every copy's next episode; ``seed`` restarts the copies' seed streams."""
+        if seed is None and not self._started:
+            seed = self._seed
+        self._started = True
+        obs = np.concatenate([g.reset(seed).reshape(-1, len(OBS_FIELDS)) for g in self.groups])
+        return obs, {}
+
+    def step(self, actions: np.ndarray):
+        actions = np.asarray(actions, dtype=float)
+        if actions.shape != (self.num_envs, len(ACTION_FIELDS)):
+            raise ActionError(f"actions must have shape ({self.num_envs}, {len(ACTION_FIELDS)}), "
+                              f"got {actions.shape}")
+        parts = [g.step(actions[a:b].reshape(g.num_envs, g.n, -1))
+                 for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+        obs = np.concatenate([p[0].reshape(-1, len(OBS_FIELDS)) for p in parts])
+        per_copy = [np.concatenate([p[i] for p in parts]) for i in (1, 2, 3)]
+        reward, terminated, truncated = (x[self.slot_copy] for x in per_copy)
+        done = terminated | truncated
+        info: dict[str, Any] = {
+            "reward_terms": {name: np.concatenate([p[4]["reward_terms"][name] for p in parts])[self.slot_copy]
+                             for name in task.REWARD_TERMS},
+            "termination_code": np.concatenate([p[4]["termination_code"] for p in parts])[self.slot_copy],
+        }
+        if done.any():
+            final = np.zeros_like(obs)
+            for p, g, a, b in zip(parts, self.groups, self._bounds[:-1], self._bounds[1:], strict=True):
+                if "final_obs" in p[4]:
+                    final[a:b] = p[4]["final_obs"].reshape(-1, len(OBS_FIELDS))
+            info["final_obs"], info["_final_obs"] = final, done
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for g in self.groups:
+            for shell in g.shells:
+                if shell is not None:
+                    shell.close()
+
