@@ -33,13 +33,19 @@ def test_info_rejects_unknown_json_key(tmp_path, capsys):
 
 def test_bench_json_schema(tmp_path):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--robots", "2,4", "--steps", "50", "--json", str(out)]) == 0
+    assert main(["bench", "--robots", "2,4", "--steps", "50", "--envs", "4", "--json", str(out)]) == 0
     results = json.loads(out.read_text())["results"]
-    assert [r["n_robots"] for r in results] == [2, 4]
-    for r in results:
-        assert set(r) == {"n_robots", "env_steps_per_s", "agent_steps_per_s", "physics_steps_per_s", "ratio"}
+    rows = [r for r in results if r["backend"] != "adaptive"]
+    assert [(r["backend"], r["n_robots"]) for r in rows] == [("serial", 2), ("vector", 2), ("serial", 4),
+                                                             ("vector", 4)]
+    for r in rows:
+        assert set(r) == {"backend", "n_robots", "num_envs", "nthread", "env_steps_per_s", "agent_steps_per_s",
+                          "physics_steps_per_s", "ratio"}
         assert 0 < r["ratio"] <= 1.5
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
+        assert r["num_envs"] == (1 if r["backend"] == "serial" else 4)
+    (cost,) = [r for r in results if r["backend"] == "adaptive"]
+    assert cost["n_robots"] == 8 and 0 < cost["us_per_step"] and 0 < cost["env_us_per_step"]
 
 
 @pytest.mark.slow

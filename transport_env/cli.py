@@ -48,18 +48,28 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from transport_env.bench import run_bench
+    import os
+
+    from transport_env.bench import BenchResult, run_bench
 
     robots = tuple(int(n) for n in args.robots.split(","))
-    results = run_bench(robots, control_steps=args.steps)
+    results = run_bench(robots, control_steps=args.steps, num_envs=args.envs, nthread=args.threads,
+                        vector=not args.serial_only)
     if args.json != "-":
-        print(f"{'N':>3} {'env steps/s':>12} {'agent steps/s':>14} {'mj_step/s':>10} {'ratio':>6}")
+        print(f"{'backend':>8} {'N':>3} {'K':>4} {'thr':>3} {'env steps/s':>12} {'agent steps/s':>14} "
+              f"{'mj_step/s':>10} {'ratio':>6}")
         for r in results:
-            print(f"{r.n_robots:>3} {r.env_steps_per_s:>12.0f} {r.agent_steps_per_s:>14.0f} "
-                  f"{r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
-        print("ratio = env simulated s per wall s / raw mj_step simulated s per wall s (same run)")
+            if isinstance(r, BenchResult):
+                print(f"{r.backend:>8} {r.n_robots:>3} {r.num_envs:>4} {r.nthread:>3} "
+                      f"{r.env_steps_per_s:>12.0f} {r.agent_steps_per_s:>14.0f} {r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
+            else:
+                print(f"{r.backend:>8} {r.n_robots:>3}: act {r.us_per_step:.0f} us per control step, "
+                      f"env step {r.env_us_per_step:.0f} us")
+        print("ratio = env simulated s per wall s / raw physics (mj_step or Batch.step) simulated s per "
+              "wall s (same run)")
     if args.json:
-        _write_json({"results": [r.as_dict() for r in results]}, args.json)
+        _write_json({"results": [r.as_dict() for r in results],
+                     "load_average": list(os.getloadavg()), "cpus": os.cpu_count()}, args.json)
     return 0
 
 
@@ -227,10 +237,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--xml", action="store_true", help="print the generated MJCF instead")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("bench", help="env throughput against raw mj_step, at several N")
+    p = sub.add_parser("bench", help="serial and vector env throughput against raw physics, at several N")
     p.add_argument("--robots", default="2,4,8,16", help="comma-separated N values (default 2,4,8,16)")
     p.add_argument("--steps", type=int, default=2000, help="control steps per timing (default 2000)")
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
+    p.add_argument("--envs", type=int, default=32, help="vector env copies K (default 32)")
+    p.add_argument("--threads", type=int, help="mujoco.batch threads (default: the available cores)")
+    p.add_argument("--serial-only", action="store_true", help="skip the vector rows")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scenarios", help="list the named scenarios and suites")

@@ -587,7 +587,7 @@ class TransportVectorEnv(VectorEnv):
         }
         if done.any():
             final = np.zeros_like(obs)
-            for p, g, a, b in zip(parts, self.groups, self._bounds[:-1], self._bounds[1:], strict=True):
+            for p, a, b in zip(parts, self._bounds[:-1], self._bounds[1:], strict=True):
                 if "final_obs" in p[4]:
                     final[a:b] = p[4]["final_obs"].reshape(-1, len(OBS_FIELDS))
             info["final_obs"], info["_final_obs"] = final, done
