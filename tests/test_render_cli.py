@@ -45,7 +45,7 @@ def test_bench_json_schema(tmp_path):
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
         assert r["num_envs"] == (1 if r["backend"] == "serial" else 4)
     (cost,) = [r for r in results if r["backend"] == "adaptive"]
-    assert cost["n_robots"] == 8 and 0 < cost["us_per_step"] and 0 < cost["env_us_per_step"]
+    assert cost["n_robots"] == 8 and cost["us_per_step"] > 0 and cost["env_us_per_step"] > 0
 
 
 @pytest.mark.slow
