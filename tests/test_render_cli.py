@@ -39,8 +39,8 @@ def test_bench_json_schema(tmp_path):
     assert [(r["backend"], r["n_robots"]) for r in rows] == [("serial", 2), ("vector", 2), ("serial", 4),
                                                              ("vector", 4)]
     for r in rows:
-        assert set(r) == {"backend", "n_robots", "num_envs", "nthread", "env_steps_per_s", "agent_steps_per_s",
-                          "physics_steps_per_s", "ratio"}
+        assert set(r) == {"backend", "n_robots", "num_envs", "nthread", "env_steps_per_s",
+                          "agent_steps_per_s", "physics_steps_per_s", "ratio"}
         assert 0 < r["ratio"] <= 1.5
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
         assert r["num_envs"] == (1 if r["backend"] == "serial" else 4)
