@@ -122,8 +122,14 @@ REPLAN_FILTER_GAIN = 0.2
 """Weight of each new heading sample in the filtered estimate the detector compares with."""
 
 
-def _relative_heading(obs: np.ndarray) -> float:
-    return math.atan2(obs[_I["sin_heading"]], obs[_I["cos_heading"]])
+def _relative_heading(obs: np.ndarray) -> np.ndarray:
+    """(M,) heading relative to the target from (M, 7) observations."""
+    return np.arctan2(obs[:, _I["sin_heading"]], obs[:, _I["cos_heading"]])
+
+
+def _remainder(x: np.ndarray) -> np.ndarray:
+    """``math.remainder(x, tau)`` elementwise: x wrapped to [-pi, pi], ties to even."""
+    return x - math.tau * np.round(x / math.tau)
 
 
 class AdaptiveController:
@@ -171,7 +177,6 @@ class AdaptiveController:
         if adapt_until_s is not None and not (math.isfinite(adapt_until_s) and adapt_until_s >= 0):
             raise ValueError(f"adapt_until_s must be >= 0 s or None, got {adapt_until_s!r}")
         self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
-        self._clock = 0  # control steps since reset, for adapt_until_s
         self.spec = spec
         self.dt = float(control_dt)
         self.gains = gains or DEFAULT_GAINS
@@ -209,13 +214,19 @@ class AdaptiveController:
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
-        self._theta_hat: dict[str, np.ndarray] = {}
-        self._sigma: dict[str, float] = {}
-        self._steps: dict[str, int] = {}
-        self._previous: dict[str, np.ndarray] = {}
-        self._heading_est: dict[str, float] = {}  # filtered heading relative to the target
-        self._jump_steps: dict[str, int] = {}  # consecutive steps the heading disagreed
-        self.last: dict[str, dict[str, np.ndarray]] = {}
+        # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
+        # set of numpy operations serves all robots, of one team or of many copies.
+        self._rows: dict[str, int] = {}
+        self._theta_hat = np.zeros((0, p))
+        self._sigma = np.zeros(0)  # +1 pusher, -1 puller
+        self._steps = np.zeros(0, dtype=np.int64)  # since the first act or the last restart
+        self._age = np.zeros(0, dtype=np.int64)  # since the first act, for adapt_until_s
+        self._previous = np.zeros((0, len(OBS_INDEX)))
+        self._heading_est = np.zeros(0)  # filtered heading relative to the target
+        self._jump_steps = np.zeros(0, dtype=np.int64)  # consecutive steps the heading disagreed
+        self._known = np.zeros(0, dtype=bool)
+        self._last_agents: list[str] = []
+        self._last_log: dict[str, np.ndarray] = {}
 
     @classmethod
     def for_env(cls, env, gains: Gains | str | None = None, **kwargs) -> AdaptiveController:
@@ -244,103 +255,137 @@ class AdaptiveController:
     # ------------------------------------------------------------------ Policy
     def reset(self, seed: int | None = None) -> None:
         """Forget every robot's estimate, role and clock (the controller is deterministic)."""
-        self._theta_hat.clear()
-        self._sigma.clear()
-        self._steps.clear()
-        self._previous.clear()
-        self._heading_est.clear()
-        self._jump_steps.clear()
-        self.last.clear()
-        self._clock = 0
+        self._rows.clear()
+        self._resize(0)
+        self._last_agents = []
+        self._last_log = {}
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         agents = list(observations)
         if not agents:
             return {}
+        rows = self._rows
+        for a in agents:
+            if a not in rows:
+                rows[a] = len(rows)
+        if len(rows) > len(self._known):
+            self._resize(len(rows))
         obs = np.asarray([observations[a] for a in agents], dtype=float)
-        for a, o in zip(agents, obs, strict=True):
-            if a not in self._theta_hat:
-                self._theta_hat[a] = self.theta0.copy()
-                self._sigma[a] = self._role_sign(o)
-                self._steps[a] = 0
-                self._heading_est[a] = _relative_heading(o)
-                self._jump_steps[a] = 0
-            elif self.replan != "off" and self._target_moved(a, o):
-                self._sigma[a] = self._role_sign(o)
+        u = self.act_rows(obs, np.fromiter((rows[a] for a in agents), dtype=np.int64, count=len(agents)))
+        self._last_agents = agents
+        return dict(zip(agents, u.astype(np.float32), strict=True))
+
+    def act_rows(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Actions (M, 3) for the robots in ``rows`` (default: rows 0 .. M-1) from their
+        observations (M, 7): the array form of ``act``, for a batch of robots of many
+        copies (``transport_env.vector``). A row seen for the first time (or again after
+        ``forget``) starts as at ``reset``."""
+        obs = np.asarray(obs, dtype=float)
+        if rows is None:
+            rows = np.arange(len(obs))
+            if len(obs) > len(self._known):
+                self._resize(len(obs))
+        known = self._known[rows]
+        if not known.all():
+            fresh, o = rows[~known], obs[~known]
+            self._theta_hat[fresh] = self.theta0
+            self._sigma[fresh] = self._role_sign(o)
+            self._steps[fresh] = 0
+            self._age[fresh] = 0
+            self._heading_est[fresh] = _relative_heading(o)
+            self._jump_steps[fresh] = 0
+            self._known[fresh] = True
+        if self.replan != "off" and known.any():
+            old, o = rows[known], obs[known]
+            moved = self._target_moved(old, o)
+            if moved.any():
+                self._sigma[old[moved]] = self._role_sign(o[moved])
                 if self.replan == "restart":
-                    self._steps[a] = 0
-            self._previous[a] = o
-        theta_hat = np.stack([self._theta_hat[a] for a in agents])
-        sigma = np.array([self._sigma[a] for a in agents])
-        elapsed = np.array([self._steps[a] * self.dt for a in agents])
-        u, theta_hat, log = self._step(obs, sigma, theta_hat, elapsed)
-        self._clock += 1
-        out = {}
-        for k, a in enumerate(agents):
-            self._theta_hat[a] = theta_hat[k]
-            self._steps[a] += 1
-            self.last[a] = {name: value[k] for name, value in log.items()}
-            out[a] = u[k].astype(np.float32)
-        return out
+                    self._steps[old[moved]] = 0
+        self._previous[rows] = obs
+        u, theta_hat, log = self._step(obs, self._sigma[rows], self._theta_hat[rows],
+                                       self._steps[rows] * self.dt, self._age[rows])
+        self._theta_hat[rows] = theta_hat
+        self._steps[rows] += 1
+        self._age[rows] += 1
+        self._last_log = log
+        return u
+
+    def forget(self, rows: np.ndarray) -> None:
+        """Start the robots in ``rows`` afresh at their next ``act_rows`` (a copy's new episode)."""
+        self._known[rows] = False
+
+    def _resize(self, m: int) -> None:
+        def grown(a: np.ndarray) -> np.ndarray:
+            out = np.zeros((m, *a.shape[1:]), dtype=a.dtype)
+            keep = min(m, len(a))
+            out[:keep] = a[:keep]
+            return out
+
+        for name in ("_theta_hat", "_sigma", "_steps", "_age", "_previous", "_heading_est", "_jump_steps",
+                     "_known"):
+            setattr(self, name, grown(getattr(self, name)))
 
     # ------------------------------------------------------------------ inspection
     def theta_hat(self, agent: str) -> np.ndarray:
         """The current estimate of ``agent`` (order ``parameter_names``)."""
-        return self._theta_hat[agent].copy()
+        return self._theta_hat[self._rows[agent]].copy()
 
     def role(self, agent: str) -> str:
         """``"pusher"`` or ``"puller"`` (chosen at the first ``act`` after ``reset``, and again
         at each target change the robot detects when ``replan`` is not ``"off"``)."""
-        return "puller" if self._sigma[agent] < 0 else "pusher"
+        return "puller" if self._sigma[self._rows[agent]] < 0 else "pusher"
+
+    @property
+    def last(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per agent of the last ``act``: its ``s``, ``tau`` (q coordinates), ``q_dot_r`` and
+        ``q_ddot_r``, for logging."""
+        return {a: {name: value[k] for name, value in self._last_log.items()}
+                for k, a in enumerate(self._last_agents)}
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
         return self.param.names
 
     def diagnostics(self) -> dict[str, np.ndarray]:
-        """The last step's manifold errors, one entry per agent in ``act`` order (the
+        """The last step's manifold errors, one entry per robot in ``act`` order (the
         evaluation harness records these for the paper's Fig. 5)."""
-        s = np.stack([self.last[a]["s"] for a in self.last])
+        s = self._last_log["s"]
         return {"s_xi": s[:, 0], "s_theta": s[:, 1], "s_phi": s[:, 2]}
 
     # ------------------------------------------------------------------ internals
-    def _target_moved(self, agent: str, now: np.ndarray) -> bool:
-        """Has the target changed under ``agent``? Tracks a filtered estimate of its
+    def _target_moved(self, rows: np.ndarray, now: np.ndarray) -> np.ndarray:
+        """Has the target changed under each robot? Tracks a filtered estimate of its
         heading relative to the target, propagated by its own yaw rate; a new leg is a
         target speed that moved, or a disagreement beyond the threshold that persists
-        for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample)."""
-        before = self._previous[agent]
-        if abs(now[_I["target_speed"]] - before[_I["target_speed"]]) > 1e-6:
-            self._restart_heading(agent, now)
-            return True
-        turned = 0.5 * (now[_I["yaw_rate"]] + before[_I["yaw_rate"]]) * self.dt
-        predicted = self._heading_est[agent] + turned
-        innovation = math.remainder(_relative_heading(now) - predicted, math.tau)
-        if abs(innovation) <= self.replan_threshold:
-            self._jump_steps[agent] = 0
-            self._heading_est[agent] = predicted + REPLAN_FILTER_GAIN * innovation
-            return False
-        self._jump_steps[agent] += 1
-        self._heading_est[agent] = predicted  # an outlier does not move the estimate
-        if self._jump_steps[agent] < REPLAN_PERSIST_STEPS:
-            return False
-        self._restart_heading(agent, now)
-        return True
+        for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample). (M,) bool."""
+        before = self._previous[rows]
+        speed_moved = np.abs(now[:, _I["target_speed"]] - before[:, _I["target_speed"]]) > 1e-6
+        turned = 0.5 * (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * self.dt
+        predicted = self._heading_est[rows] + turned
+        heading = _relative_heading(now)
+        innovation = _remainder(heading - predicted)
+        within = np.abs(innovation) <= self.replan_threshold
+        jumps = np.where(within, 0, self._jump_steps[rows] + 1)
+        # An outlier does not move the estimate.
+        estimate = np.where(within, predicted + REPLAN_FILTER_GAIN * innovation, predicted)
+        moved = speed_moved | (~within & (jumps >= REPLAN_PERSIST_STEPS))
+        self._heading_est[rows] = np.where(moved, heading, estimate)
+        self._jump_steps[rows] = np.where(moved, 0, jumps)
+        return moved
 
-    def _restart_heading(self, agent: str, obs: np.ndarray) -> None:
-        self._heading_est[agent] = _relative_heading(obs)
-        self._jump_steps[agent] = 0
-
-    def _role_sign(self, obs: np.ndarray) -> float:
-        if self.backward == "literal" or obs[_I["cos_heading"]] >= 0.0:  # |theta| <= pi/2
-            return 1.0
+    def _role_sign(self, obs: np.ndarray) -> np.ndarray:
+        """(M,) +1 pusher, -1 puller, from each robot's first observation (module docstring)."""
+        c, s = obs[:, _I["cos_heading"]], obs[:, _I["sin_heading"]]
+        if self.backward == "literal":
+            return np.ones(len(obs))
+        puller = c < 0.0  # |theta| > pi/2
         if self.roles == "arm_aware":
-            theta = math.atan2(obs[_I["sin_heading"]], obs[_I["cos_heading"]])
-            turn = math.pi - abs(theta)  # heading change to reach +-pi
-            phi_end = obs[_I["arm_angle"]] - math.copysign(self.arm_budget_ratio * turn, theta)
-            if abs(phi_end) > self.arm_budget_limit:
-                return 1.0
-        return -1.0
+            theta = np.arctan2(s, c)
+            turn = np.pi - np.abs(theta)  # heading change to reach +-pi
+            phi_end = obs[:, _I["arm_angle"]] - np.copysign(self.arm_budget_ratio * turn, theta)
+            puller &= ~(np.abs(phi_end) > self.arm_budget_limit)
+        return np.where(puller, -1.0, 1.0)
 
     def references(self, obs: np.ndarray, sigma: np.ndarray, elapsed: np.ndarray | None = None):
         """``(phi, q_dot, q_dot_r, q_ddot_r)`` for a batch of observations ``(n, 7)``.
@@ -380,7 +425,7 @@ class AdaptiveController:
                             axis=1)
         return phi, q_dot, q_dot_r, q_ddot_r
 
-    def _step(self, obs, sigma, theta_hat, elapsed):
+    def _step(self, obs, sigma, theta_hat, elapsed, age):
         phi, q_dot, q_dot_r, q_ddot_r = self.references(obs, sigma, elapsed)
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
@@ -389,8 +434,10 @@ class AdaptiveController:
         tau_star = motor_torques(tau, self.r, self.b)
         u = np.clip(tau_star / self.limits, -1.0, 1.0)
         rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
-        calibrated = self.adapt_until_s is not None and self._clock * self.dt >= self.adapt_until_s - 1e-9
-        frozen = np.full(len(s), calibrated)
+        if self.adapt_until_s is None:
+            frozen = np.zeros(len(s), dtype=bool)
+        else:
+            frozen = age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_limit is not None:
             frozen |= np.abs(phi) > self.freeze_limit
         if self.freeze_on_saturation:

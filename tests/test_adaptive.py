@@ -224,28 +224,29 @@ def test_replans_roles_when_the_target_moves_and_only_then():
     # Nor is a single-sample spike far beyond the threshold.
     ctrl.act({"p": _obs(theta=2.6 - 1.0, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
     ctrl.act({"p": _obs(theta=2.6, yaw_rate=0.0), "q": _obs(theta=-2.85, yaw_rate=0.0)})
-    assert ctrl.role("p") == "puller" and ctrl._steps["p"] > 100
+    assert ctrl.role("p") == "puller" and ctrl._steps[ctrl._rows["p"]] > 100
     # Give p an estimate far from theta0, to see that a replan keeps it.
-    ctrl._theta_hat["p"] = 3.0 * ctrl.theta0
+    ctrl._theta_hat[ctrl._rows["p"]] = 3.0 * ctrl.theta0
     # A target turned by 180 deg, seen for 3 steps: both now face it, so both push, and
     # their clocks (the ramp) restart.
     turned = {"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi, yaw_rate=0.0)}
     for _ in range(3):
         ctrl.act(turned)
     assert ctrl.role("p") == "pusher" and ctrl.role("q") == "pusher"
-    assert ctrl._steps["p"] == ctrl._steps["q"] == 1
+    assert ctrl._steps[ctrl._rows["p"]] == ctrl._steps[ctrl._rows["q"]] == 1
     assert ctrl.last["p"]["q_dot_r"][0] == pytest.approx(0.0, abs=1e-12)
     assert np.allclose(ctrl.theta_hat("p"), 3.0 * ctrl.theta0, rtol=0.02)
     # A new target speed is a new leg at once.
     for _ in range(5):
         ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0), "q": _obs(theta=-2.85 + math.pi)})
     ctrl.act({"p": _obs(theta=2.6 - math.pi, yaw_rate=0.0, v=0.15), "q": _obs(theta=-2.85 + math.pi)})
-    assert ctrl._steps["p"] == 1 and ctrl._steps["q"] == 7
+    assert ctrl._steps[ctrl._rows["p"]] == 1 and ctrl._steps[ctrl._rows["q"]] == 7
     roles_only = AdaptiveController(spec, dt, replan="roles")
     roles_only.act({"p": _obs(theta=0.3, yaw_rate=0.0)})
     for _ in range(3):
         roles_only.act({"p": _obs(theta=0.3 - math.pi, yaw_rate=0.0)})
-    assert roles_only.role("p") == "puller" and roles_only._steps["p"] == 4  # the clock runs on
+    # the clock runs on
+    assert roles_only.role("p") == "puller" and roles_only._steps[roles_only._rows["p"]] == 4
     with pytest.raises(ValueError, match="replan"):
         AdaptiveController(spec, dt, replan="always")
 
@@ -266,7 +267,7 @@ def test_replanning_ignores_heading_noise(noise_scale):
         noisy = theta + noise_scale * OBS_NOISE_STD["heading"] * rng.standard_normal()
         ctrl.act({"p": _obs(theta=noisy, yaw_rate=yaw_rate + noise_scale * OBS_NOISE_STD["yaw_rate"]
                             * rng.standard_normal())})
-    assert ctrl._steps["p"] == 6000 and ctrl.role("p") == "puller"
+    assert ctrl._steps[ctrl._rows["p"]] == 6000 and ctrl.role("p") == "puller"
 
 
 def test_gain_presets():
