@@ -63,17 +63,20 @@ class BenchResult:
 
 @dataclass(frozen=True)
 class ControllerCost:
-    """The ``adaptive`` row: the reference controller's ``act`` against the env's step,
-    per control step of one team of ``n_robots``, from one closed-loop run."""
+    """An ``adaptive`` row: the reference controller's ``act`` against the env's step,
+    per control step of one team of ``n_robots``, from one closed-loop run. With
+    ``num_envs`` 1 the serial env and ``act`` on one team; with K > 1 the vector env and
+    one ``act_rows`` over all K teams, both divided by K."""
 
     n_robots: int
     us_per_step: float
     env_us_per_step: float
+    num_envs: int = 1
     backend: str = "adaptive"
 
     def as_dict(self) -> dict:
-        return {"backend": self.backend, "n_robots": self.n_robots, "us_per_step": self.us_per_step,
-                "env_us_per_step": self.env_us_per_step,
+        return {"backend": self.backend, "n_robots": self.n_robots, "num_envs": self.num_envs,
+                "us_per_step": self.us_per_step, "env_us_per_step": self.env_us_per_step,
                 "ratio": self.us_per_step / self.env_us_per_step}
 
 
@@ -245,6 +248,31 @@ def bench_controller(n_robots: int = 8, control_steps: int = 500, seed: int = 0)
     return ControllerCost(n_robots, 1e6 * t_act / control_steps, 1e6 * t_env / control_steps)
 
 
+def bench_controller_vector(n_robots: int = 8, num_envs: int = 32, nthread: int | None = None,
+                            control_steps: int = 50, seed: int = 0) -> ControllerCost:
+    """``bench_controller`` on ``num_envs`` copies of the paper's task: one ``act_rows``
+    over all robots of all copies against one ``TransportBatch.step``, per team."""
+    from baselines.adaptive import AdaptiveController
+    from transport_env.scenarios import paper_config
+    from transport_env.vector import TransportBatch
+
+    config = paper_config().replace(n_robots=n_robots)
+    env = TransportBatch(config, n_robots, num_envs, seed=seed, nthread=nthread)
+    obs = env.reset()
+    policy = AdaptiveController(config.robot, config.control_dt)
+    t_act = t_env = 0.0
+    for _ in range(control_steps):
+        start = time.perf_counter()
+        actions = policy.act_rows(obs.reshape(-1, obs.shape[-1]))
+        t_act += time.perf_counter() - start
+        start = time.perf_counter()
+        obs, _, terminated, truncated, _ = env.step(actions.reshape(num_envs, n_robots, 3))
+        t_env += time.perf_counter() - start
+        policy.forget(np.flatnonzero(np.repeat(terminated | truncated, n_robots)))
+    per_team = 1e6 / (control_steps * num_envs)
+    return ControllerCost(n_robots, t_act * per_team, t_env * per_team, num_envs)
+
+
 def run_bench(robots=BENCH_ROBOTS, control_steps: int = 2000, num_envs: int = 32,
               nthread: int | None = None, vector: bool = True) -> list:
     """Serial and vector rows for each N, then the controller's row at N = 8."""
@@ -255,4 +283,6 @@ def run_bench(robots=BENCH_ROBOTS, control_steps: int = 2000, num_envs: int = 32
         else:
             rows.append(bench_one(n, control_steps))
     rows.append(bench_controller(8, max(100, control_steps // 4)))
+    if vector:
+        rows.append(bench_controller_vector(8, num_envs, nthread, max(10, control_steps // 40)))
     return rows

@@ -64,8 +64,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
                       f"{r.env_steps_per_s:>12.0f} {r.agent_steps_per_s:>14.0f} "
                       f"{r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
             else:
-                print(f"{r.backend:>8} {r.n_robots:>3}: act {r.us_per_step:.0f} us per control step, "
-                      f"env step {r.env_us_per_step:.0f} us")
+                print(f"{r.backend:>8} {r.n_robots:>3} {r.num_envs:>4}: act {r.us_per_step:.0f} us per team "
+                      f"and control step, env step {r.env_us_per_step:.0f} us")
         print("ratio = env simulated s per wall s / raw physics (mj_step or Batch.step) simulated s per "
               "wall s (same run)")
     if args.json:
