@@ -34,6 +34,7 @@ from transport_env.errors import ConfigError, check_range
 from transport_env.observation import OBS_FIELDS
 from transport_env.scenarios import Scenario, get_scenario, random_config
 from transport_env.task import REWARD_TERMS
+from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
 
 RANDOM = "random"
 """``ConfigSource.scenario`` value for ``scenarios.random_config`` over ``n_range`` (the
@@ -55,16 +56,6 @@ def obs_dim(memory: MemorySpec | None) -> int:
 def _scenario(name: str) -> Scenario:
     # Cached so a JSON scenario file is read once per process, not once per episode.
     return get_scenario(name)
-
-
-def episode_seed(copy_seed: int, episode: int) -> int:
-    """Seed of a copy's ``episode``-th episode (0-based), derived from the copy's seed.
-
-    SeedSequence mixes (copy_seed, episode) so that neighbouring copies and episodes get
-    unrelated streams. The result is a uint32; evaluation uses small seeds (0, 1, ...),
-    so a training episode repeats a given evaluation episode with probability ~2e-10.
-    """
-    return int(np.random.SeedSequence([copy_seed, episode]).generate_state(1)[0])
 
 
 @dataclass(frozen=True)

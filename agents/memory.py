@@ -134,11 +134,17 @@ class VelocityErrorMemory:
         v_ref = np.maximum(target, V_REF_MIN)
         return np.stack([(speed * c - target) / v_ref, speed * s / v_ref], axis=1)
 
-    def augment(self, obs: np.ndarray) -> np.ndarray:
+    def augment(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Integrate this step's errors and return ``obs`` with the integrals appended,
-        float32, shape (n, 7 + 2)."""
+        float32, shape (n, 7 + 2). With ``rows``, ``obs`` holds those robots only, and only
+        their integrals advance."""
         e = self.errors(obs)
         inside = np.all(np.abs(e) < self.spec.band, axis=1, keepdims=True)
-        self.state = self._decay * self.state + np.where(inside, e * self.spec.control_dt, 0.0)
-        np.clip(self.state, -self.spec.limit, self.spec.limit, out=self.state)
-        return np.concatenate([np.asarray(obs, dtype=np.float32), self.state.astype(np.float32)], axis=1)
+        state = self.state if rows is None else self.state[rows]
+        state = self._decay * state + np.where(inside, e * self.spec.control_dt, 0.0)
+        np.clip(state, -self.spec.limit, self.spec.limit, out=state)
+        if rows is None:
+            self.state = state
+        else:
+            self.state[rows] = state
+        return np.concatenate([np.asarray(obs, dtype=np.float32), state.astype(np.float32)], axis=1)

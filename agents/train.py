@@ -37,6 +37,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 
+from agents.batched_vec_env import BatchedVecEnv
 from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
 from agents.env_copies import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
@@ -68,8 +69,15 @@ class TrainConfig:
         target_speed_range: (low, high) m/s, each training episode's target speed drawn
             uniformly from it (None: the scenario's, 0.2 m/s for ``"random"``); see
             ``ConfigSource``.
-        n_envs: env copies (slots = n_envs * n_range[1]).
-        workers: worker processes stepping the copies; 0 steps them in the trainer.
+        n_envs: env copies.
+        vec_env: ``"batched"`` (default): every copy in this process on ``mujoco.batch``
+            (``agents.batched_vec_env``), ``sum_k N_k`` slots, no padding;
+            ``"process"``: ``agents.vec_env``, copies in ``workers`` processes,
+            ``n_envs * n_range[1]`` slots with padding (the adapter of ppo_r1-r6).
+        workers: worker processes stepping the copies (``vec_env="process"`` only); 0
+            steps them in the trainer.
+        nthread: ``mujoco.batch`` threads (``vec_env="batched"``; None: the available
+            cores).
     Attributes (PPO, passed to SB3 unchanged unless noted):
         learning_rate, n_steps (per slot per rollout), batch_size, n_epochs, gamma,
         gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, target_kl.
@@ -107,7 +115,9 @@ class TrainConfig:
     reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
     target_speed_range: tuple[float, float] | None = None
     n_envs: int = 16
+    vec_env: str = "batched"
     workers: int = 2
+    nthread: int | None = None
     learning_rate: float = 3e-4
     n_steps: int = 128
     batch_size: int = 2048
@@ -160,10 +170,14 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ConfigError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.nthread is not None and (not isinstance(self.nthread, int) or self.nthread < 1):
+            raise ConfigError(f"nthread must be a positive integer or null, got {self.nthread!r}")
         if not 0 <= self.workers <= self.n_envs:
             raise ConfigError(f"workers must be in [0, n_envs={self.n_envs}], got {self.workers}")
         rollout = self.n_steps * self.n_envs * self.n_range[1]
-        if rollout % self.batch_size:
+        if self.vec_env == "process" and rollout % self.batch_size:
             raise ConfigError(f"batch_size={self.batch_size} must divide the rollout size n_steps * "
                               f"n_envs * n_range[1] = {rollout}, or the last minibatch is ragged")
         if not 0.0 < self.gamma < 1.0 or not 0.0 < self.gae_lambda <= 1.0:
@@ -243,7 +257,16 @@ def derived_seed(seed: int, timesteps: int) -> int:
     return int(np.random.SeedSequence([seed, timesteps]).generate_state(1)[0])
 
 
-def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv:
+VEC_ENVS = ("batched", "process")
+
+
+def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv | BatchedVecEnv:
+    if cfg.vec_env == "batched":
+        venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread)
+        if (cfg.n_steps * venv.num_envs) % cfg.batch_size:
+            print(f"note: batch_size={cfg.batch_size} does not divide the rollout of n_steps * slots = "
+                  f"{cfg.n_steps} * {venv.num_envs}; the last minibatch of each epoch is smaller")
+        return venv
     return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers,
                            memory=cfg.memory_spec)
 
@@ -392,9 +415,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
                                name_prefix="ppo"),
             evaluation,
         ])
-        print(f"transport train: {cfg.n_envs} env copies x {venv.max_robots} slots in "
-              f"{cfg.workers or 'no'} worker process(es), scenario {cfg.scenario!r}, N in "
-              f"{cfg.n_range}, {remaining} timesteps to go, out {out}")
+        where = (f"on mujoco.batch ({venv.venv.groups[0].nthread} threads), copies per N {venv.venv.copies}"
+                 if cfg.vec_env == "batched" else f"in {cfg.workers or 'no'} worker process(es)")
+        print(f"transport train: {cfg.n_envs} env copies, {venv.num_envs} slots, {where}, scenario "
+              f"{cfg.scenario!r}, N in {cfg.n_range}, {remaining} timesteps to go, out {out}")
         model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None,
                     progress_bar=cfg.progress_bar)
         model_path = out / "model.zip"
@@ -432,6 +456,7 @@ def run_from_cli(args) -> int:
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     overrides = {"out_dir": args.out, "total_timesteps": args.timesteps, "seed": args.seed,
                  "scenario": args.scenario, "n_envs": args.envs, "workers": args.workers,
+                 "vec_env": getattr(args, "vec_env", None),
                  "n_range": _parse_range(args.robots) if args.robots else None}
     cfg = cfg.replace(**{k: v for k, v in overrides.items() if v is not None})
     if args.smoke:

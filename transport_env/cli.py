@@ -297,7 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
     p.add_argument("--robots", help="N range, e.g. 2-8")
     p.add_argument("--envs", type=int, help="env copies")
-    p.add_argument("--workers", type=int, help="worker processes (0 = step the envs in-process)")
+    p.add_argument("--workers", type=int, help="worker processes of --vec-env process (0 = in-process)")
+    p.add_argument("--vec-env", choices=("batched", "process"),
+                   help="batched: all copies on mujoco.batch (default); process: worker processes")
     p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
     p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part "
                    "(into a new temporary folder unless --out is given)")

@@ -190,6 +190,7 @@ class TransportBatch:
         self._layout_of: list[tuple | None] = [None] * k
         self.physics = None  # a TransportPhysics of this N: the index arrays of every copy
         self.frame_skip: int | None = None
+        self.builds = 0  # TransportEnvs built (one per copy and config change)
         self.reseed(seed)
         # Per-copy episode constants (rows refreshed at each reset).
         n = self.n
@@ -276,6 +277,7 @@ class TransportBatch:
             self._check(config)
             shell = TransportEnv(config)
             self.shells[k] = shell
+            self.builds += 1
             if self.physics is None:
                 self.physics = shell.physics
                 self.frame_skip = config.frame_skip
@@ -584,6 +586,7 @@ class TransportVectorEnv(VectorEnv):
             "reward_terms": {name: np.concatenate([p[4]["reward_terms"][name] for p in parts])[self.slot_copy]
                              for name in task.REWARD_TERMS},
             "termination_code": np.concatenate([p[4]["termination_code"] for p in parts])[self.slot_copy],
+            "episode_seed": np.concatenate([p[4]["seed"] for p in parts])[self.slot_copy],
         }
         if done.any():
             final = np.zeros_like(obs)

@@ -1,0 +1,194 @@
+"""``BatchedVecEnv``: ``transport_env.vector`` as a stable-baselines3 ``VecEnv`` for one shared policy.
+
+Slots. Every robot of every copy is one slot, as in ``agents.vec_env``, but without
+padding: copies keep one N each (``transport_env.vector.assign_copies`` splits them over
+the N of ``ConfigSource.n_range`` in proportion to the scenario's draws), so
+``num_envs = sum_k N_k`` and every sample is a real robot. All copies step in one
+process on ``mujoco.batch`` threads; there are no workers and no pipes.
+
+Episode ends, staggering, rewards and infos follow ``agents.vec_env``: an ended slot's
+info has ``terminal_observation`` and ``TimeLimit.truncated``; the first slot of the
+copy carries ``episode`` {r, l, t}, ``episode_reward_terms``, ``n_robots``,
+``termination_reason`` and ``episode_seed``. The returned observation of an ended copy is
+its next episode's first (same-step autoreset, what SB3 expects).
+
+Seeding. ``seed(base)`` gives copy k the seed ``base + k`` from the next ``reset()``;
+its episodes are the scenario's episodes of its N in the order its seed stream draws
+them (``transport_env.vector``). The same base seed reproduces every episode of every
+copy; the episodes differ from ``agents.vec_env``'s, whose copies take every draw.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from agents.env_copies import ConfigSource, obs_dim
+from agents.memory import MemorySpec, VelocityErrorMemory, memory_space
+from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
+from transport_env.vector import TransportVectorEnv, assign_copies
+
+
+class BatchedVecEnv(VecEnv):
+    """transport_v0 copies on ``mujoco.batch`` as ``sum_k N_k`` SB3 slots (module docstring).
+
+    Args:
+        source: where each episode's config comes from.
+        n_copies: env copies K.
+        seed: base seed; copy k starts at ``seed + k``.
+        stagger: cut the first episode of copy k after each seed to (k + 1) / K of its
+            duration.
+        memory: append each robot's velocity-error integrals (``agents.memory``).
+        nthread: ``mujoco.batch`` threads (default: the available cores).
+    """
+
+    def __init__(self, source: ConfigSource, n_copies: int, seed: int = 0, stagger: bool = True,
+                 memory: MemorySpec | None = None, nthread: int | None = None):
+        copies = assign_copies(source, n_copies)
+        lo, hi = source.n_range
+        copies = {n: c for n, c in copies.items() if lo <= n <= hi}
+        self.venv = TransportVectorEnv(source, copies=copies, seed=seed, nthread=nthread, stagger=stagger)
+        self.source = source
+        self.n_copies = self.venv.n_copies
+        self.max_robots = max(copies)
+        self.memory_spec = memory
+        self.obs_dim = obs_dim(memory)
+        slots = self.venv.num_envs
+        self.memory = None if memory is None else VelocityErrorMemory(memory, slots)
+        self._slot_copy = self.venv.slot_copy
+        first = np.concatenate([[0], np.cumsum(np.bincount(self._slot_copy))[:-1]])
+        self._first_slot = first  # (K,) first slot of each copy
+        self._n = np.bincount(self._slot_copy)  # (K,) N of each copy
+        self._seed = seed
+        self._pending_seed: int | None = seed
+        self._return = np.zeros(self.n_copies)
+        self._length = np.zeros(self.n_copies, dtype=np.int64)
+        self._terms = {name: np.zeros(self.n_copies) for name in REWARD_TERMS}
+        self.agent_steps = 0
+        self.slot_steps = 0
+        self.step_wall_s = 0.0
+        self.physics_s = 0.0
+        self._start_time = time.perf_counter()
+        self._actions: np.ndarray | None = None
+        space = memory_space(self.venv.single_observation_space, memory)
+        super().__init__(slots, space, self.venv.single_action_space)
+
+    # ------------------------------------------------------------------ VecEnv API
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        if seed is None:
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))  # noqa: NPY002
+        self._pending_seed = int(seed)
+        return [seed + k for k in range(self.n_copies)]
+
+    def reset(self) -> VecEnvObs:
+        start = time.perf_counter()
+        obs, _ = self.venv.reset(seed=self._pending_seed)
+        self.physics_s += time.perf_counter() - start
+        self._pending_seed = None
+        self._return[:] = 0.0
+        self._length[:] = 0
+        for value in self._terms.values():
+            value[:] = 0.0
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        if self.memory is not None:
+            self.memory.reset(self.num_envs)
+            obs = self.memory.augment(obs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._step_started = time.perf_counter()
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        start = time.perf_counter()
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        self.physics_s += time.perf_counter() - start
+        done = terminated | truncated
+        first = self._first_slot
+        team_reward = reward[first]
+        self._return += team_reward
+        self._length += 1
+        for name in REWARD_TERMS:
+            self._terms[name] += info["reward_terms"][name][first]
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            final = info["final_obs"]
+            slots = np.flatnonzero(done)
+            if self.memory is not None:
+                live = np.flatnonzero(~done)
+                out = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
+                out[live] = self.memory.augment(obs[live], live)
+                terminal = self.memory.augment(final[slots], slots)
+                self.memory.state[slots] = 0.0
+                out[slots] = self.memory.augment(obs[slots], slots)
+                obs = out
+            else:
+                terminal = final[slots]
+            for j, s in enumerate(slots):
+                infos[s] = {"terminal_observation": terminal[j],
+                            "TimeLimit.truncated": bool(truncated[s] and not terminated[s])}
+            self._episode_infos(infos, np.flatnonzero(done[first]), info)
+        elif self.memory is not None:
+            obs = self.memory.augment(obs)
+        self.agent_steps += self.num_envs
+        self.slot_steps += self.num_envs
+        self.step_wall_s += time.perf_counter() - self._step_started
+        return obs, reward.astype(np.float32), done, infos
+
+    def _episode_infos(self, infos: list[dict[str, Any]], ended: np.ndarray, info: dict) -> None:
+        now = round(time.perf_counter() - self._start_time, 6)
+        codes = info["termination_code"]
+        for c in ended:
+            slot = int(self._first_slot[c])
+            code = int(codes[slot])
+            infos[slot].update({
+                "episode": {"r": float(self._return[c]), "l": int(self._length[c]), "t": now},
+                "episode_reward_terms": {name: float(v[c]) for name, v in self._terms.items()},
+                "n_robots": int(self._n[c]),
+                "termination_reason": None if code == 0 else TERMINATION_REASONS[code - 1],
+                "episode_seed": int(info["episode_seed"][slot]),
+            })
+            self._return[c] = 0.0
+            self._length[c] = 0
+            for value in self._terms.values():
+                value[c] = 0.0
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """Per slot: ``render_mode`` (None), ``n_robots`` or ``config`` of the slot's copy."""
+        copies = self._slot_copy[list(self._get_indices(indices))]
+        if attr_name == "render_mode":
+            return [None] * len(copies)
+        groups = [(g, k) for g in self.venv.groups for k in range(g.num_envs)]
+        if attr_name == "n_robots":
+            return [groups[c][0].n for c in copies]
+        if attr_name == "config":
+            return [groups[c][0].configs[groups[c][1]] for c in copies]
+        raise AttributeError(f"BatchedVecEnv slots have no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError("BatchedVecEnv's copies share one batch; set_attr is not supported")
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs):
+        raise AttributeError("BatchedVecEnv's copies share one batch; env_method is not supported")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False] * len(list(self._get_indices(indices)))
+
+    # ------------------------------------------------------------------ extras
+    @property
+    def n_robots(self) -> np.ndarray:
+        """(n_copies,) N of each copy (fixed for the copy's life)."""
+        return self._n.copy()
+
+    def physics_stats(self) -> dict[str, float]:
+        """Wall time inside the vector env's step/reset, and the TransportEnvs built (one
+        per copy and config change)."""
+        return {"physics_s": self.physics_s, "builds": float(sum(g.builds for g in self.venv.groups))}
