@@ -32,7 +32,8 @@ def test_slots_are_real_robots_and_episode_infos_add_up():
             ep = infos[slot]
             assert ep["episode"]["l"] == 10 and ep["n_robots"] == venv.n_robots[c]
             assert ep["episode"]["r"] == pytest.approx(returns[c], abs=1e-4)
-            assert sum(ep["episode_reward_terms"][t] for t in REWARD_TERMS) == pytest.approx(ep["episode"]["r"])
+            terms = sum(ep["episode_reward_terms"][t] for t in REWARD_TERMS)
+            assert terms == pytest.approx(ep["episode"]["r"])
             assert all(dones[slot:slot + venv.n_robots[c]])
             for s in range(slot, slot + venv.n_robots[c]):
                 assert infos[s]["TimeLimit.truncated"] and infos[s]["terminal_observation"].shape == (7,)
