@@ -83,23 +83,25 @@ def reward_terms(
     # Without this weight a payload at rest has zero lateral velocity and collects the
     # whole direction term: a learner's best first policy would be to hold still.
     slow = np.less(target_speed, MIN_SPEED_SCALE)
-    full = np.where(slow, 1.0, weights.progress_saturation * np.asarray(target_speed))
+    full = np.where(slow, 1.0, weights.progress_saturation * target_speed)
     progress = np.where(slow, 1.0, np.minimum(np.maximum(along / full, 0.0), 1.0))
     margin = weights.arm_margin
+    # Means as sums over a known count: np.mean's wrapper costs more than the sum here.
+    per_team = actions.shape[-1] * actions.shape[-2]
     # Chattering is free under the other terms: a policy can dither its torques at a
     # few Hz while the payload averages them out. This term prices it (off by default).
     if previous_actions is None:
         rate = np.zeros(np.shape(along))
     else:
-        rate = np.mean((actions - previous_actions) ** 2, axis=(-2, -1))
+        rate = np.square(actions - previous_actions).sum(axis=(-2, -1)) / per_team
     excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
-        "speed": weights.speed * np.exp(-(((along - target_speed) / sigma) ** 2)),
-        "direction": weights.direction * np.exp(-((lateral / sigma) ** 2)) * progress,
+        "speed": weights.speed * np.exp(-np.square((along - target_speed) / sigma)),
+        "direction": weights.direction * np.exp(-np.square(lateral / sigma)) * progress,
         "yaw_rate": -weights.yaw_rate * np.square(motion.yaw_rate),
-        "effort": -weights.effort * np.mean(np.square(actions), axis=(-2, -1)),
+        "effort": -weights.effort * np.square(actions).sum(axis=(-2, -1)) / per_team,
         "action_rate": -weights.action_rate * rate,
-        "arm_limit": -weights.arm_limit * np.mean(np.square(excess), axis=-1),
+        "arm_limit": -weights.arm_limit * np.square(excess).sum(axis=-1) / excess.shape[-1],
     }
 
 
@@ -124,13 +126,16 @@ def termination_code(
     batch of teams); ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when
     there is no payload. A NaN measurement can only come with ``finite`` False, and
     ``unstable`` outranks the other reasons."""
-    unstable = ~np.asarray(finite) | (np.asarray(new_bad_acc_warnings) > 0) | ~(
-        np.asarray(max_abs_velocity) <= UNSTABLE_SPEED)
-    tipped = np.asarray(min_uprightness) < tip_cos
-    dropped = np.asarray(payload_height_drop) > payload_drop_limit
-    return np.where(unstable, 1 + TERMINATION_REASONS.index(UNSTABLE),
-                    np.where(tipped, 1 + TERMINATION_REASONS.index(TIP_OVER),
-                             np.where(dropped, 1 + TERMINATION_REASONS.index(PAYLOAD_DROP), 0)))
+    unstable = np.logical_not(finite) | np.greater(new_bad_acc_warnings, 0) | np.logical_not(
+        np.less_equal(max_abs_velocity, UNSTABLE_SPEED))
+    code = np.where(np.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, 0)
+    code = np.where(np.less(min_uprightness, tip_cos), _TIP_OVER_CODE, code)
+    return np.where(unstable, _UNSTABLE_CODE, code)
+
+
+_TIP_OVER_CODE = 1 + TERMINATION_REASONS.index(TIP_OVER)
+_PAYLOAD_DROP_CODE = 1 + TERMINATION_REASONS.index(PAYLOAD_DROP)
+_UNSTABLE_CODE = 1 + TERMINATION_REASONS.index(UNSTABLE)
 
 
 def termination_reason(
