@@ -142,13 +142,45 @@ def outcomes(paper_seeds, robust_seeds) -> dict:
     return rows
 
 
+def table(results: dict) -> str:
+    """The sweep as a markdown table, outcomes compared seed by seed with the baseline."""
+    base = results["baseline"]
+    lines = ["| setting | raw mj_step ms per sim s | env ms per sim s | fidelity tests | arm past its "
+             "limit, deg | outcomes as baseline |", "|---|---|---|---|---|---|"]
+    for name, row in results.items():
+        same = sum(row["outcomes"][k][:2] == base["outcomes"][k][:2] for k in base["outcomes"])
+        lines.append(f"| {name} | {row['raw_ms_per_sim_s']:.1f} | {row['env_ms_per_sim_s']:.1f} | "
+                     f"{'pass' if row['fidelity_tests_exit_code'] == 0 else 'FAIL'} | "
+                     f"{row['arm_overshoot_deg']:+.2f} | {same}/{len(base['outcomes'])} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/physics_sweep.json")
+    parser.add_argument("--table", action="store_true", help="print --out as a markdown table and stop")
+    parser.add_argument("--costs", type=int, metavar="ROUNDS",
+                        help="only time every setting, interleaved over ROUNDS rounds (medians), and stop")
     parser.add_argument("--settings", default=",".join(SETTINGS))
     parser.add_argument("--paper-seeds", type=int, default=4)
     parser.add_argument("--robust-seeds", type=int, default=8)
     args = parser.parse_args()
+    if args.table:
+        with open(args.out) as f:
+            print(table(json.load(f)))
+        return 0
+    if args.costs:
+        # One setting after another in each round, so that the machine's load hits all alike.
+        names = args.settings.split(",")
+        samples: dict[str, list[dict]] = {name: [] for name in names}
+        for _ in range(args.costs):
+            for name in names:
+                with applied(SETTINGS[name]):
+                    samples[name].append(cost(200))
+        medians = {name: {key: float(np.median([c[key] for c in rows])) for key in rows[0]}
+                   for name, rows in samples.items()}
+        print(json.dumps(medians, indent=1))
+        return 0
     results = {}
     for name in args.settings.split(","):
         setting = SETTINGS[name]
