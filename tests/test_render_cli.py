@@ -44,8 +44,10 @@ def test_bench_json_schema(tmp_path):
         assert 0 < r["ratio"] <= 1.5
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
         assert r["num_envs"] == (1 if r["backend"] == "serial" else 4)
-    (cost,) = [r for r in results if r["backend"] == "adaptive"]
-    assert cost["n_robots"] == 8 and cost["us_per_step"] > 0 and cost["env_us_per_step"] > 0
+    costs = [r for r in results if r["backend"] == "adaptive"]
+    assert [c["num_envs"] for c in costs] == [1, 4]
+    for cost in costs:
+        assert cost["n_robots"] == 8 and cost["us_per_step"] > 0 and cost["env_us_per_step"] > 0
 
 
 @pytest.mark.slow
