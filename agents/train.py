@@ -215,10 +215,14 @@ class TrainConfig:
         return episodes
 
     def smoke(self) -> TrainConfig:
-        """A run of a few hundred timesteps through every part (workers, evaluation with
-        the reference, checkpoints, TensorBoard); keeps ``out_dir`` and ``seed``."""
+        """A run of a few hundred timesteps through every part (the vector env or the
+        workers, evaluation with the reference, checkpoints, TensorBoard); keeps
+        ``out_dir``, ``seed`` and ``vec_env``."""
+        # The batched adapter has no padding: N = 3 on 2 copies gives the 6 slots, and so
+        # the rollout shape, of the process adapter's N in 2-3 on 2 copies of 3 slots.
+        n_range = (3, 3) if self.vec_env == "batched" else (2, 3)
         return self.replace(
-            scenario=RANDOM, n_range=(2, 3), duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
+            scenario=RANDOM, n_range=n_range, duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
             n_steps=32, batch_size=64, n_epochs=2, total_timesteps=384, eval_freq=192,
             eval_scenario="random-small", eval_episodes=1, eval_duration_s=0.3, checkpoint_freq=192,
         )

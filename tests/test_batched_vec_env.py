@@ -57,3 +57,14 @@ def test_memory_is_appended_and_restarts_with_each_episode():
     assert infos[0]["terminal_observation"].shape == (9,)
     # The new episode's memory holds one step of integration at most.
     assert np.abs(obs[:, 7:]).max() <= MemorySpec().control_dt * MemorySpec().band
+
+
+def test_the_process_adapter_still_trains(tmp_path):
+    """``--vec-env process`` (the worker adapter the shipped recipes pin) keeps working."""
+    import json
+
+    from transport_env.cli import main
+
+    assert main(["train", "--smoke", "--vec-env", "process", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert 0 < summary["throughput"]["agent_steps"] < summary["throughput"]["slot_steps"] == 384  # padding

@@ -44,7 +44,7 @@ def test_smoke_run_writes_checkpoint_tensorboard_and_evaluations(smoke_run):
     assert summary["num_timesteps"] == 384
     t = summary["throughput"]
     assert t["agent_steps_per_s"] > 0 and t["learn_s"] > 0 and t["env_s"] > 0
-    assert 0 < t["agent_steps"] < t["slot_steps"] == 384  # N in 2-3 on 3 slots: some padding
+    assert t["agent_steps"] == t["slot_steps"] == 384  # the vector env pads no slot
 
 
 def test_tensorboard_has_reward_terms_and_evaluation(smoke_run):
@@ -143,7 +143,7 @@ def test_ppo_policy_runs_at_another_n(smoke_run, small_disk):
 
 def test_train_config_validates_and_round_trips(tmp_path):
     with pytest.raises(ConfigError, match="batch_size"):
-        TrainConfig(batch_size=1000)
+        TrainConfig(batch_size=1000, vec_env="process")
     with pytest.raises(ConfigError, match="n_range"):
         TrainConfig(n_range=(1, 4))
     with pytest.raises(ConfigError, match="unknown TrainConfig key"):
