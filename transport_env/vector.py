@@ -51,6 +51,7 @@ import copy as _copy
 import math
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
 from typing import Any
 
@@ -396,6 +397,13 @@ class TransportBatch:
         (K,) (0: none, else 1 + index in ``task.TERMINATION_REASONS``), ``seed`` (the
         stepped episode's seed), and ``final_obs``/``_final_obs`` (same-step autoreset).
         """
+        act = self._begin(actions)
+        for job in self._physics_jobs(act):
+            job()
+        return self._finish(act)
+
+    def _begin(self, actions: np.ndarray) -> np.ndarray:
+        """Validate and clip the actions and apply the events due before this step."""
         act = np.array(actions, dtype=float)
         k, n = self.num_envs, self.n
         if act.shape != (k, n, len(ACTION_FIELDS)):
@@ -417,8 +425,14 @@ class TransportBatch:
                 self._layouts[self._layout_of[c]].dirty = True
             self._mass_pending &= ~changing
             self._sync_models()
-        self._physics_step(act)
+        return act
 
+    def _finish(self, act: np.ndarray):
+        """Everything after the physics: observations, rewards, ends, autoresets."""
+        if not self._single:
+            self._gather()
+        v = self._views
+        k, n = self.num_envs, self.n
         phys = self.physics
         self.steps += 1
         legs = (self._leg_start <= v["time"][:, None] + 1e-9).sum(axis=1) - 1
@@ -469,23 +483,28 @@ class TransportBatch:
             self._refresh_views()
         return obs, reward, terminated, truncated, info
 
-    def _physics_step(self, act: np.ndarray) -> None:
+    def _physics_jobs(self, act: np.ndarray) -> list[Callable[[], None]]:
+        """One call per batch that writes its rows' controls and steps them; the calls
+        release the GIL, so ``TransportVectorEnv`` may run those of several groups at once."""
         flat = act.reshape(self.num_envs, -1)
         skip = self.frame_skip
+        jobs = []
         for lay in self._active:
-            try:
-                if self._single:
-                    lay.fields["ctrl"][:, self._action_idx] = flat
-                    lay.batch.step(nstep=skip)
-                else:
-                    ids = np.flatnonzero(lay.rows)
-                    lay.fields["ctrl"][np.ix_(ids, self._action_idx)] = flat[ids]
+            ids = None if self._single else np.flatnonzero(lay.rows)
+            if ids is None:
+                lay.fields["ctrl"][:, self._action_idx] = flat
+            else:
+                lay.fields["ctrl"][np.ix_(ids, self._action_idx)] = flat[ids]
+
+            def job(lay=lay, ids=ids):
+                try:
                     lay.batch.step(ids, nstep=skip)
-            except mujoco.batch.SimulationError as exc:
-                # Those copies kept their state; they end "unstable", as a blow-up does.
-                self._failed_sims[exc.ids] = True
-        if not self._single:
-            self._gather()
+                except mujoco.batch.SimulationError as exc:
+                    # Those copies kept their state; they end "unstable", as a blow-up does.
+                    self._failed_sims[exc.ids] = True
+
+            jobs.append(job)
+        return jobs
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -531,20 +550,32 @@ class TransportVectorEnv(VectorEnv):
         nthread: threads per batch (default: the available cores).
         stagger: cut copy k's first episode after each seed to (k + 1) / K of its
             duration, so the copies' episodes spread in phase (as ``agents.vec_env``).
+        pool: step the batches of all groups at once on a pool of ``nthread`` threads,
+            one thread per batch (default: when there are several groups); False steps
+            group after group, each batch on ``nthread`` threads.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, scenario="paper", num_envs: int = 32, copies: dict[int, int] | None = None,
-                 seed: int = 0, nthread: int | None = None, stagger: bool = False):
+                 seed: int = 0, nthread: int | None = None, stagger: bool = False,
+                 pool: bool | None = None):
         source = config_source(scenario)
         copies = copies or assign_copies(source, num_envs)
         total = sum(copies.values())
+        self.nthread = default_nthread() if nthread is None else int(nthread)
+        # Several groups: every batch steps on one thread, and a pool of nthread Python
+        # threads runs the batches of all groups at once (Batch.step releases the GIL),
+        # rather than each small batch handing its few copies to nthread threads in turn.
+        if pool is None:
+            pool = len(copies) > 1 and self.nthread > 1
+        self._pool = ThreadPoolExecutor(self.nthread) if pool else None
+        per_batch = 1 if self._pool is not None else self.nthread
         self.groups: list[TransportBatch] = []
         start = 0
         for n in sorted(copies):
             fractions = ((start + np.arange(copies[n]) + 1) / total if stagger else None)
-            self.groups.append(TransportBatch(source, n, copies[n], seed, nthread, start, fractions))
+            self.groups.append(TransportBatch(source, n, copies[n], seed, per_batch, start, fractions))
             start += copies[n]
         self.n_copies = total
         self.copies = dict(copies)
@@ -576,8 +607,16 @@ class TransportVectorEnv(VectorEnv):
         if actions.shape != (self.num_envs, len(ACTION_FIELDS)):
             raise ActionError(f"actions must have shape ({self.num_envs}, {len(ACTION_FIELDS)}), "
                               f"got {actions.shape}")
-        parts = [g.step(actions[a:b].reshape(g.num_envs, g.n, -1))
-                 for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+        if self._pool is None:
+            parts = [g.step(actions[a:b].reshape(g.num_envs, g.n, -1))
+                     for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+        else:
+            acts = [g._begin(actions[a:b].reshape(g.num_envs, g.n, -1))
+                    for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+            jobs = [job for g, act in zip(self.groups, acts, strict=True) for job in g._physics_jobs(act)]
+            for future in [self._pool.submit(job) for job in jobs]:
+                future.result()
+            parts = [g._finish(act) for g, act in zip(self.groups, acts, strict=True)]
         obs = np.concatenate([p[0].reshape(-1, len(OBS_FIELDS)) for p in parts])
         per_copy = [np.concatenate([p[i] for p in parts]) for i in (1, 2, 3)]
         reward, terminated, truncated = (x[self.slot_copy] for x in per_copy)
@@ -597,6 +636,8 @@ class TransportVectorEnv(VectorEnv):
         return obs, reward.astype(np.float64), terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
         for g in self.groups:
             for shell in g.shells:
                 if shell is not None:
