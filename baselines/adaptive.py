@@ -19,12 +19,12 @@ target direction, ``l`` the arm length, ``v`` the target speed:
    ``q_ddot_r`` is its analytic time derivative using the measured ``theta_dot``,
    ``phi_dot``. ``sigma = +1`` for pushers, ``-1`` for pullers (backward manoeuvre).
 2. Control (eq. 27): ``tau = -K s + Y Theta_hat`` (``+ y0`` for the paper's P = 3
-   parameterisation), motor torques ``tau* = T^T tau`` (docs/DESIGN.md trap 1: the paper's
+   parameterisation), motor torques ``tau* = T^T tau`` (docs/design.md trap 1: the paper's
    ``T^{-1}`` is dimensionally wrong), normalised by the motor limits, clipped to [-1, 1].
 3. Adaptation (eq. 28): ``Theta_hat += -Gamma Y^T s dt`` (explicit Euler at ``dt``), with
    ``Gamma`` scaled per parameter (``baselines.gains``).
 
-Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first observed
+Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first observed
 ``|theta| > pi/2`` is a *puller*, the others *pushers*; chosen at the first ``act`` after
 ``reset`` and again whenever the robot sees its target change (``replan``).
 
@@ -37,38 +37,34 @@ Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first obse
   (``sigma = -1``), which makes ``theta = pi`` the stable equilibrium of eq. (23) instead
   of ``theta = 0``. At ``theta = pi`` both references agree with the consistent ones
   (``theta_dot_r = 0``, ``xi_dot_r = -v``): the paper's steady state, pullers at
-  ``gamma - 180 deg`` moving at ``-v``. During the turn the puller's heading reference is
+  180 deg from the target direction, moving at ``-v``. During the turn the puller's heading reference is
   not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
   transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
   heading change. A puller that starts far from ``pi`` therefore needs a large arm swing
-  and may reach its joint limit, where the manifold is unreachable (docs/DESIGN.md trap 6,
+  and may reach its joint limit, where the manifold is unreachable (docs/design.md trap 6,
   failure mode "arm at limit").
 * ``backward="literal"``. The footnote read literally: ``v -> -v`` and ``theta -> theta -
   pi`` substituted in eq. (20). The two sign changes cancel, the reference is eq. (20)
   for everyone (``sigma = +1``), and there are no pullers. ``theta = pi`` is an unstable
   equilibrium: a robot that starts facing away swings round its grasp point (a pushed
-  trailer) until it faces the target. With the default gains 15 of 20 layouts converged
-  (all robots at ``gamma``), against 18 of 20 for ``"stabilised"``.
+  trailer) until it faces the target.
 * ``roles="arm_aware"`` (option; default ``"paper"``): a robot with ``|theta| > pi/2``
   becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+ ratio * (pi -
   |theta0|)`` stays inside the arm range less a margin; otherwise it is a pusher. It
-  keeps arms further from their limits; it converged in 18 of 20 layouts as well, but
-  not the same 18.
+  keeps arms further from their limits.
 
-Additions to the paper's law, each a documented switch (defaults in brackets):
+Additions to the paper's law, each a documented switch (defaults in brackets; what each
+is worth, measured, is in docs/controller.md):
 
 * ``ramp_s`` [3.0]: the speed reference ramps from 0 to ``v`` (smoothstep, its
   derivative is in ``q_ddot_r``) over the robot's own first ``ramp_s`` seconds, while a
   puller's heading reference uses the full ``v`` from the start, so that pullers turn
   before the payload gets going (the arm swing above shrinks towards ``1 x`` the turn).
-  ``0`` is the paper's step in ``v``: with the default gains 8 of 20 layouts converged
-  without the ramp, 18 of 20 with it.
+  ``0`` is the paper's step in ``v``.
 * ``friction`` ["measured"]: the friction columns of ``Y`` use the measured ``q_dot``,
   as eq. (26) writes ``N(q, q_dot)``. ``"reference"`` uses ``q_dot_r`` (Slotine-Li),
   which adds ``-s^T N s`` of damping and turns a wrong friction estimate into a bias
-  instead of a feedback; with the default gains it converged in 17 of 20 layouts
-  (default: 18 of 20), a little faster. Leaving friction out of ``N`` altogether
-  (exact masses, no adaptation) holds the payload at 0.086 m/s instead of 0.2.
+  instead of a feedback.
 * ``bounds`` [(0.1, 10)]: parameter projection, ``Theta_hat`` clipped to ``[0.1, 10] x``
   nominal (with diagonal ``Gamma`` and the true ``Theta`` inside the box, this projection
   keeps ``V_dot <= -s^T K s``); ``None`` is the pure eq. (28).
@@ -76,7 +72,6 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   a robot whose arm is within the margin of its limit or whose motors saturate. There the
   manifold is unreachable (and eq. 27 is not what the motors apply), and eq. (28) would
   integrate ``s`` without bound. A heuristic anti-windup, outside the Lyapunov argument.
-  Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
 * ``replan`` ["restart"] and ``replan_threshold_deg`` [10]: what a robot does when the
   target changes under it (a new leg of a schedule). It notices the change in its own
   observation: the target speed moves, or its heading relative to the target departs by
@@ -91,7 +86,7 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   is kept: the robot and its share of the load have not changed. ``"off"`` keeps the
   roles of t = 0 (the paper, which treats one straight segment). On ``waypoints``
   (60 deg turns) roles fixed at t = 0 left arms on their stops after a turn.
-* ``adapt=False`` or a zero ``gamma``/``Gamma``: fixed parameters (the "fixed-gain"
+* ``adapt=False`` or a zero ``adaptation_rate``/``adaptation_gain``: fixed parameters (the "fixed-gain"
   baseline).
 """
 
@@ -111,7 +106,9 @@ BACKWARD_MODES = ("stabilised", "literal")
 FRICTION_MODES = ("measured", "reference")
 ROLE_RULES = ("paper", "arm_aware")
 REPLAN_MODES = ("off", "roles", "restart")
-_GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
+_GAIN_FIELDS = ("K", "adaptation_gain", "adaptation_rate", "parameterisation", "initial_factor")
+_GAIN_ALIASES = {"Gamma": "adaptation_gain", "gamma": "adaptation_rate"}
+"""The names these ``Gains`` fields had before, still accepted by ``for_env``."""
 
 _I = OBS_INDEX
 
@@ -140,7 +137,7 @@ class AdaptiveController:
         control_dt: control period, s; eq. (28) is integrated at this step.
         gains: a ``Gains`` set (default ``DEFAULT_GAINS``).
         backward: ``"stabilised"`` or ``"literal"`` (module docstring).
-        theta0: initial estimate ``Theta_hat(0)`` (length P); default
+        initial_estimate: ``Theta_hat(0)`` (length P); default
             ``gains.initial_factor * nominal``.
         nominal: the nominal ``RobotParams`` (default: from ``spec``).
         adapt: False freezes ``Theta_hat`` (same as zero adaptation gains).
@@ -154,7 +151,7 @@ class AdaptiveController:
     """
 
     def __init__(self, spec: RobotSpec, control_dt: float, gains: Gains | None = None,
-                 backward: str = "stabilised", theta0=None, nominal: RobotParams | None = None,
+                 backward: str = "stabilised", initial_estimate=None, nominal: RobotParams | None = None,
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
                  ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
@@ -189,23 +186,24 @@ class AdaptiveController:
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
-        nominal_theta = self.param.nominal()
-        self.theta0 = (np.asarray(theta0, dtype=float) if theta0 is not None
-                       else self.gains.initial_factor * nominal_theta)
-        if self.theta0.shape != (p,):
-            raise ValueError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
+        nominal_params = self.param.nominal()
+        self.initial_estimate = (np.asarray(initial_estimate, dtype=float) if initial_estimate is not None
+                                 else self.gains.initial_factor * nominal_params)
+        if self.initial_estimate.shape != (p,):
+            raise ValueError(f"initial_estimate must have {p} entries ({', '.join(self.param.names)})")
         self.K = np.asarray(self.gains.K, dtype=float)
-        if self.gains.Gamma is not None:
-            Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (p,)).copy()
+        if self.gains.adaptation_gain is not None:
+            gain = np.broadcast_to(np.asarray(self.gains.adaptation_gain, dtype=float), (p,)).copy()
         else:
-            Gamma = np.broadcast_to(np.asarray(self.gains.gamma, dtype=float), (p,)) * nominal_theta**2
-        self.Gamma = Gamma if adapt else np.zeros(p)
+            rate = np.broadcast_to(np.asarray(self.gains.adaptation_rate, dtype=float), (p,))
+            gain = rate * nominal_params**2
+        self.adaptation_gain = gain if adapt else np.zeros(p)
         self.bounds = None
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
             if not 0 <= lo < 1 < hi:
                 raise ValueError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
-            ends = np.stack([lo * nominal_theta, hi * nominal_theta])
+            ends = np.stack([lo * nominal_params, hi * nominal_params])
             self.bounds = (ends.min(axis=0), ends.max(axis=0))
         self.freeze_limit = (None if freeze_margin_deg is None
                              else spec.arm_limit - math.radians(freeze_margin_deg))
@@ -217,7 +215,7 @@ class AdaptiveController:
         # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
         # set of numpy operations serves all robots, of one team or of many copies.
         self._rows: dict[str, int] = {}
-        self._theta_hat = np.zeros((0, p))
+        self._estimate = np.zeros((0, p))
         self._sigma = np.zeros(0)  # +1 pusher, -1 puller
         self._steps = np.zeros(0, dtype=np.int64)  # since the first act or the last restart
         self._age = np.zeros(0, dtype=np.int64)  # since the first act, for adapt_until_s
@@ -234,21 +232,25 @@ class AdaptiveController:
 
         ``gains``: a ``Gains``, or a preset name from ``baselines.gains.GAIN_PRESETS``
         (``"default"``, ``"paper"``, ``"fixed"``). ``kwargs`` are constructor arguments or
-        ``Gains`` fields (``K``, ``gamma``, ``Gamma``, ``parameterisation``,
-        ``initial_factor``) that override ``gains``. The target speed is read from each
+        ``Gains`` fields (``K``, ``adaptation_rate``, ``adaptation_gain``,
+        ``parameterisation``, ``initial_factor``; ``gamma`` and ``Gamma`` are accepted as
+        their former names) that override ``gains``. The target speed is read from each
         observation at run time.
         """
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
                 raise ConfigError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
             gains = GAIN_PRESETS[gains]
+        for old, new in _GAIN_ALIASES.items():
+            if old in kwargs:
+                kwargs[new] = kwargs.pop(old)
         changes = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIN_FIELDS}
         gains = gains or DEFAULT_GAINS
         if changes:
-            if "Gamma" in changes and "gamma" not in changes:
-                changes["gamma"] = None
-            if "gamma" in changes and "Gamma" not in changes:
-                changes["Gamma"] = None
+            if "adaptation_gain" in changes and "adaptation_rate" not in changes:
+                changes["adaptation_rate"] = None
+            if "adaptation_rate" in changes and "adaptation_gain" not in changes:
+                changes["adaptation_gain"] = None
             gains = gains.replace(**changes)
         return cls(env.config.robot, env.config.control_dt, gains=gains, **kwargs)
 
@@ -288,7 +290,7 @@ class AdaptiveController:
         known = self._known[rows]
         if not known.all():
             fresh, o = rows[~known], obs[~known]
-            self._theta_hat[fresh] = self.theta0
+            self._estimate[fresh] = self.initial_estimate
             self._sigma[fresh] = self._role_sign(o)
             self._steps[fresh] = 0
             self._age[fresh] = 0
@@ -303,9 +305,9 @@ class AdaptiveController:
                 if self.replan == "restart":
                     self._steps[old[moved]] = 0
         self._previous[rows] = obs
-        u, theta_hat, log = self._step(obs, self._sigma[rows], self._theta_hat[rows],
+        u, estimate, log = self._step(obs, self._sigma[rows], self._estimate[rows],
                                        self._steps[rows] * self.dt, self._age[rows])
-        self._theta_hat[rows] = theta_hat
+        self._estimate[rows] = estimate
         self._steps[rows] += 1
         self._age[rows] += 1
         self._last_log = log
@@ -322,14 +324,14 @@ class AdaptiveController:
             out[:keep] = a[:keep]
             return out
 
-        for name in ("_theta_hat", "_sigma", "_steps", "_age", "_previous", "_heading_est", "_jump_steps",
+        for name in ("_estimate", "_sigma", "_steps", "_age", "_previous", "_heading_est", "_jump_steps",
                      "_known"):
             setattr(self, name, grown(getattr(self, name)))
 
     # ------------------------------------------------------------------ inspection
-    def theta_hat(self, agent: str) -> np.ndarray:
+    def estimate(self, agent: str) -> np.ndarray:
         """The current estimate of ``agent`` (order ``parameter_names``)."""
-        return self._theta_hat[self._rows[agent]].copy()
+        return self._estimate[self._rows[agent]].copy()
 
     def role(self, agent: str) -> str:
         """``"pusher"`` or ``"puller"`` (chosen at the first ``act`` after ``reset``, and again
@@ -425,15 +427,15 @@ class AdaptiveController:
                             axis=1)
         return phi, q_dot, q_dot_r, q_ddot_r
 
-    def _step(self, obs, sigma, theta_hat, elapsed, age):
+    def _step(self, obs, sigma, estimate, elapsed, age):
         phi, q_dot, q_dot_r, q_ddot_r = self.references(obs, sigma, elapsed)
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        tau = -self.K * s + np.einsum("nij,nj->ni", Y, theta_hat) + y0
+        tau = -self.K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
         tau_star = motor_torques(tau, self.r, self.b)
         u = np.clip(tau_star / self.limits, -1.0, 1.0)
-        rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
+        rate = -self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)
         if self.adapt_until_s is None:
             frozen = np.zeros(len(s), dtype=bool)
         else:
@@ -442,11 +444,11 @@ class AdaptiveController:
             frozen |= np.abs(phi) > self.freeze_limit
         if self.freeze_on_saturation:
             frozen |= np.any(np.abs(tau_star) >= self.limits, axis=1)
-        theta_hat = theta_hat + self.dt * np.where(frozen[:, None], 0.0, rate)
+        estimate = estimate + self.dt * np.where(frozen[:, None], 0.0, rate)
         if self.bounds is not None:
-            theta_hat = np.clip(theta_hat, *self.bounds)
+            estimate = np.clip(estimate, *self.bounds)
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
-        return u, theta_hat, log
+        return u, estimate, log
 
 
 class FixedGainController(AdaptiveController):

@@ -1,18 +1,18 @@
 """Control-theory metrics of one recorded episode.
 
-Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
+Definitions (``v`` is the payload CoM velocity, the target direction is the one in force):
     converged / convergence_time_s: the earliest time from which, to the episode's
         end, |v| stays within ``SPEED_TOLERANCE`` of v_des and the direction of v
-        within ``DIRECTION_TOLERANCE_DEG`` of gamma.
+        within ``DIRECTION_TOLERANCE_DEG`` of the target direction.
     speed_error_rel: mean of | |v| - v_des | / v_des over the last ``STEADY_FRACTION``
         of the episode.
-    heading_error_deg: mean |angle(v) - gamma| over the same window.
+    heading_error_deg: mean |angle(v) - target direction| over the same window.
     in_band_fraction: the share of that window in which both tolerances hold. Separates
         a payload that settled (1.0) from one that hovers at the tolerances and counts
         as converged only because its last excursion happened early enough.
     yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
     lateral_drift_m: distance of the payload CoM from the desired line (through its
-        start point, along the final gamma) at the episode's end.
+        start point, along the final target direction) at the episode's end.
     max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
         over robots and time.
     effort: mean over time and robots of the squared normalised action, summed over
@@ -25,7 +25,7 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
     recovery_time_s: for episodes with events (a mass change, a motor failure, the start
         of a new schedule leg), the longest over events of the time from the event
         until |v| stays within ``SPEED_TOLERANCE`` of v_des and its direction within
-        ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of gamma, up to the next event or the end.
+        ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of the target direction, up to the next event or the end.
         None if there are no events or the payload never recovers from one.
     failure: None if converged, else the first that applies of the env's termination
         reason (tip_over, payload_drop, unstable), ``arm_at_limit`` (an arm within
@@ -36,7 +36,7 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class Trajectory:
     actions: np.ndarray  # (T, N, 3)
     diagnostics: dict[str, np.ndarray]  # name -> (T, N), from the policy if it offers any
     target_speeds: np.ndarray  # (T,) v_des in force at each step (it varies along a schedule)
-    target_headings: np.ndarray  # (T,) gamma, rad
+    target_headings: np.ndarray  # (T,) target direction, rad
     termination_reason: str | None
     arm_limit: float
     event_times: tuple[float, ...] = ()  # mass changes, motor failures, schedule legs after the first
@@ -83,25 +83,94 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class MetricInfo:
+    """What a metric is, defined once on its ``EpisodeMetrics`` field; every table, CSV,
+    plot and JSON summary of the metrics is derived from these.
+
+    Attributes:
+        label: what it is, for people ("convergence time").
+        unit: its unit ("s", "deg"); "" for a pure number or a share.
+        fmt: how one value prints (``transport demo``).
+        column: its place among the per-policy columns of ``compare.summary_table``;
+            None keeps it out of that table. A bool is shown as the share of episodes
+            where it holds, anything else as the median over episodes.
+        short: the column head ("median {short} [{unit}]" or, for a bool, "{short}").
+        column_fmt: how the table cell prints.
+        count_column: for a metric that is None in some episodes, the head of a column
+            that counts the episodes where it is not; the columns appear only when one is.
+        column_stat: "median" (over the episodes where it is defined), or "nonzero_mean"
+            (one cell: the episodes where it is above zero, then the mean; the head is
+            ``short`` as given).
+        plot_log: None keeps it out of ``metrics.png``; else a box plot, log axis if True.
+        mean_in_summary: its mean is in ``evaluation.summary`` (``transport evaluate``,
+            training logs).
+    """
+
+    label: str
+    unit: str = ""
+    fmt: str = "{}"
+    column: int | None = None
+    short: str = ""
+    column_fmt: str = "{}"
+    count_column: str = ""
+    column_stat: str = "median"
+    plot_log: bool | None = None
+    mean_in_summary: bool = False
+
+    @property
+    def title(self) -> str:
+        """The label with its unit: "convergence time [s]"."""
+        return f"{self.label} [{self.unit}]" if self.unit else self.label
+
+
+def metric(default=MISSING, **info) -> Field:
+    """An ``EpisodeMetrics`` field carrying its ``MetricInfo``."""
+    return field(default=default, metadata={"metric": MetricInfo(**info)})
+
+
+@dataclass(frozen=True)
 class EpisodeMetrics:
-    seed: int
-    converged: bool
-    convergence_time_s: float | None
-    speed_error_rel: float
-    heading_error_deg: float
-    yaw_rate_rms: float
-    lateral_drift_m: float
-    max_grasp_force_N: float
-    mean_grasp_force_N: float
-    effort: float
-    max_abs_arm_deg: float
-    failure: str | None
-    recovery_time_s: float | None = None
-    in_band_fraction: float = math.nan
-    arm_at_stop_fraction: float = math.nan
+    """The metrics of one episode; definitions in this module's docstring. Adding a metric
+    is one field here: the CSV, the tables, the plots and the summaries follow."""
+
+    seed: int = metric(label="seed")
+    converged: bool = metric(label="converged", column=0, short="success", column_fmt="{:.0%}")
+    convergence_time_s: float | None = metric(
+        label="convergence time", unit="s", fmt="{:.2f}", column=1, short="conv. time",
+        column_fmt="{:.1f}", plot_log=False)
+    speed_error_rel: float = metric(
+        label="speed error (last 25%)", fmt="{:.3%}", column=3, short="speed err.", column_fmt="{:.2%}",
+        plot_log=True, mean_in_summary=True)
+    heading_error_deg: float = metric(
+        label="direction error (last 25%)", unit="deg", fmt="{:.3f}", column=4, short="dir. err.",
+        column_fmt="{:.2f}", plot_log=True, mean_in_summary=True)
+    yaw_rate_rms: float = metric(
+        label="payload yaw-rate RMS", unit="rad/s", fmt="{:.5f}", column=5, short="yaw-rate RMS",
+        column_fmt="{:.4f}", plot_log=True, mean_in_summary=True)
+    lateral_drift_m: float = metric(label="lateral drift", unit="m", fmt="{:.4f}", mean_in_summary=True)
+    max_grasp_force_N: float = metric(
+        label="peak grasp force", unit="N", fmt="{:.2f}", column=6, short="peak grasp force",
+        column_fmt="{:.2f}", plot_log=False)
+    mean_grasp_force_N: float = metric(label="mean grasp force", unit="N", fmt="{:.2f}")
+    effort: float = metric(
+        label="effort", fmt="{:.4f}", column=7, short="effort", column_fmt="{:.3f}", plot_log=False,
+        mean_in_summary=True)
+    max_abs_arm_deg: float = metric(label="max |arm angle|", unit="deg", fmt="{:.1f}")
+    failure: str | None = metric(label="failure")
+    recovery_time_s: float | None = metric(
+        None, label="recovery time", unit="s", fmt="{:.2f}", column=8, short="recovery", column_fmt="{:.1f}",
+        count_column="recovered")
+    in_band_fraction: float = metric(
+        math.nan, label="in band (last 25%)", fmt="{:.1%}", column=2, short="in band", column_fmt="{:.0%}",
+        mean_in_summary=True)
+    arm_at_stop_fraction: float = metric(math.nan, label="arms on their stops (last 25%)", fmt="{:.1%}")
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+METRICS: dict[str, MetricInfo] = {f.name: f.metadata["metric"] for f in fields(EpisodeMetrics)}
+"""Every metric's ``MetricInfo``, by field name, in field order."""
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
@@ -171,7 +240,7 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
     vel = traj.payload_velocity[steady]
     speed = np.linalg.norm(vel, axis=1)
     v_des = np.maximum(traj.target_speeds[steady], 1e-9)
-    gamma = traj.target_headings[steady]
+    target_heading = traj.target_headings[steady]
     u = np.array([math.cos(traj.target_heading), math.sin(traj.target_heading)])
     offset = traj.payload_position[-1, :2] - traj.payload_position[0, :2]
     force = np.linalg.norm(traj.grasp_forces, axis=-1)
@@ -192,7 +261,7 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         converged=converged,
         convergence_time_s=t_conv if converged else None,
         speed_error_rel=float(np.mean(np.abs(speed - v_des) / v_des)),
-        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, gamma)))),
+        heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, target_heading)))),
         yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[steady] ** 2))),
         lateral_drift_m=float(abs(u[0] * offset[1] - u[1] * offset[0])),
         max_grasp_force_N=float(force.max()),
@@ -201,6 +270,6 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         max_abs_arm_deg=max_arm,
         failure=failure,
         recovery_time_s=recovery_time(traj),
-        in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], gamma))),
+        in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], target_heading))),
         arm_at_stop_fraction=float(np.mean(at_stop)),
     )
