@@ -63,7 +63,7 @@ def test_vector_matches_serial_for_mixed_n_with_events():
                 worst_obs = max(worst_obs, np.abs(np.stack(list(s_obs.values())) - seen).max())
                 worst_reward = max(worst_reward, np.abs(reward[rows] - s_rew[first]).max())
                 for name in task.REWARD_TERMS:
-                    serial_term = s_info[first]["reward_terms"][name]
+                    serial_term = task.info_reward_terms(s_info[first])[name]
                     assert abs(info["reward_terms"][name][slot] - serial_term) <= TOLERANCE
                 assert (terminated[rows] == s_term[first]).all() and (truncated[rows] == s_trunc[first]).all()
                 if ended:
