@@ -243,6 +243,8 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, path: str | Path) -> TrainConfig:
+        if not Path(path).is_file():
+            raise ConfigError(f"train config file {str(path)!r} does not exist")
         try:
             return cls.from_dict(json.loads(Path(path).read_text()))
         except json.JSONDecodeError as exc:
