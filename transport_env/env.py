@@ -169,6 +169,7 @@ class TransportEnv(ParallelEnv):
     viewer window, held to real time, and return None; without a display (no ``DISPLAY`` or
     ``WAYLAND_DISPLAY``) that first ``render()`` raises ``RuntimeError`` saying so, and
     ``metadata["render_modes"]`` lists ``"human"`` only where a display exists.
+
     Angles are in degrees at this edge and in radians inside.
 
     | field | default | meaning |
