@@ -27,7 +27,7 @@ TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE)
 
 # The per-agent infos hold numbers only (tensor libraries and vector wrappers stack them),
 # so the reason travels as a code: 0 while running or truncated, else 1 + its index here.
-# New reasons go at the end, so that a published code keeps its meaning.
+# Reordering TERMINATION_REASONS renumbers the codes: say so in the version history.
 TERMINATION_CODES: dict[str | None, int] = {None: 0} | {
     name: i + 1 for i, name in enumerate(TERMINATION_REASONS)
 }
