@@ -416,8 +416,11 @@ def run_from_cli(args, cfg: TrainConfig) -> int:
     """``transport train --engine rllib`` with a ``TrainConfig`` built by ``agents.train``."""
     settings = RLlibSettings(num_env_runners=args.num_env_runners, envs_per_runner=args.envs_per_runner,
                              num_learners=args.num_learners or 0, address=args.address)
-    if args.smoke and args.num_env_runners is None:
-        settings = dataclasses.replace(settings, num_env_runners=1)
+    if args.smoke:
+        # SB3's batched smoke fixes N = 3 (no padding there); here N varies, as in a real run.
+        cfg = cfg.replace(n_range=(2, 3))
+        if args.num_env_runners is None:
+            settings = dataclasses.replace(settings, num_env_runners=1)
     result = train_rllib(cfg, settings, resume=args.resume)
     print(f"wrote {result.model_path} at {result.num_timesteps} agent steps")
     return 0

@@ -37,6 +37,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 
+from agents.batched_vec_env import BatchedVecEnv
 from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
 from agents.env_copies import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
@@ -69,8 +70,15 @@ class TrainConfig:
         target_speed_range: (low, high) m/s, each training episode's target speed drawn
             uniformly from it (None: the scenario's, 0.2 m/s for ``"random"``); see
             ``ConfigSource``.
-        n_envs: env copies (slots = n_envs * n_range[1]).
-        workers: worker processes stepping the copies; 0 steps them in the trainer.
+        n_envs: env copies.
+        vec_env: ``"batched"`` (default): every copy in this process on ``mujoco.batch``
+            (``agents.batched_vec_env``), ``sum_k N_k`` slots, no padding;
+            ``"process"``: ``agents.vec_env``, copies in ``workers`` processes,
+            ``n_envs * n_range[1]`` slots with padding (the adapter of ppo_r1-r6).
+        workers: worker processes stepping the copies (``vec_env="process"`` only); 0
+            steps them in the trainer.
+        nthread: ``mujoco.batch`` threads (``vec_env="batched"``; None: the available
+            cores).
     Attributes (PPO, passed to SB3 unchanged unless noted):
         learning_rate, n_steps (per slot per rollout), batch_size, n_epochs, gamma,
         gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, target_kl.
@@ -108,7 +116,9 @@ class TrainConfig:
     reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
     target_speed_range: tuple[float, float] | None = None
     n_envs: int = 16
+    vec_env: str = "batched"
     workers: int = 2
+    nthread: int | None = None
     learning_rate: float = 3e-4
     n_steps: int = 128
     batch_size: int = 2048
@@ -162,10 +172,14 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ConfigError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.nthread is not None and (not isinstance(self.nthread, int) or self.nthread < 1):
+            raise ConfigError(f"nthread must be a positive integer or null, got {self.nthread!r}")
         if not 0 <= self.workers <= self.n_envs:
             raise ConfigError(f"workers must be in [0, n_envs={self.n_envs}], got {self.workers}")
         rollout = self.n_steps * self.n_envs * self.n_range[1]
-        if rollout % self.batch_size:
+        if self.vec_env == "process" and rollout % self.batch_size:
             raise ConfigError(f"batch_size={self.batch_size} must divide the rollout size n_steps * "
                               f"n_envs * n_range[1] = {rollout}, or the last minibatch is ragged")
         if not 0.0 < self.gamma < 1.0 or not 0.0 < self.gae_lambda <= 1.0:
@@ -203,10 +217,14 @@ class TrainConfig:
         return episodes
 
     def smoke(self) -> TrainConfig:
-        """A run of a few hundred timesteps through every part (workers, evaluation with
-        the reference, checkpoints, TensorBoard); keeps ``out_dir`` and ``seed``."""
+        """A run of a few hundred timesteps through every part (the vector env or the
+        workers, evaluation with the reference, checkpoints, TensorBoard); keeps
+        ``out_dir``, ``seed`` and ``vec_env``."""
+        # The batched adapter has no padding: N = 3 on 2 copies gives the 6 slots, and so
+        # the rollout shape, of the process adapter's N in 2-3 on 2 copies of 3 slots.
+        n_range = (3, 3) if self.vec_env == "batched" else (2, 3)
         return self.replace(
-            scenario=RANDOM, n_range=(2, 3), duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
+            scenario=RANDOM, n_range=n_range, duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
             n_steps=32, batch_size=64, n_epochs=2, total_timesteps=384, eval_freq=192,
             eval_scenario="random-small", eval_episodes=1, eval_duration_s=0.3, checkpoint_freq=192,
         )
@@ -225,12 +243,12 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, path: str | Path) -> TrainConfig:
+        if not Path(path).is_file():
+            raise ConfigError(f"train config file {str(path)!r} does not exist")
         try:
             return cls.from_dict(json.loads(Path(path).read_text()))
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
-        except OSError as exc:  # missing, a folder, unreadable
-            raise ConfigError(f"--config {path}: cannot read it: {exc.strerror or exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -247,7 +265,16 @@ def derived_seed(seed: int, timesteps: int) -> int:
     return int(np.random.SeedSequence([seed, timesteps]).generate_state(1)[0])
 
 
-def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv:
+VEC_ENVS = ("batched", "process")
+
+
+def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv | BatchedVecEnv:
+    if cfg.vec_env == "batched":
+        venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread)
+        if (cfg.n_steps * venv.num_envs) % cfg.batch_size:
+            print(f"note: batch_size={cfg.batch_size} does not divide the rollout of n_steps * slots = "
+                  f"{cfg.n_steps} * {venv.num_envs}; the last minibatch of each epoch is smaller")
+        return venv
     return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers,
                            memory=cfg.memory_spec)
 
@@ -397,9 +424,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
                                name_prefix="ppo"),
             evaluation,
         ])
-        print(f"transport train: {cfg.n_envs} env copies x {venv.max_robots} slots in "
-              f"{cfg.workers or 'no'} worker process(es), scenario {cfg.scenario!r}, N in "
-              f"{cfg.n_range}, {remaining} timesteps to go, out {out}")
+        where = (f"on mujoco.batch ({venv.venv.groups[0].nthread} threads), copies per N {venv.venv.copies}"
+                 if cfg.vec_env == "batched" else f"in {cfg.workers or 'no'} worker process(es)")
+        print(f"transport train: {cfg.n_envs} env copies, {venv.num_envs} slots, {where}, scenario "
+              f"{cfg.scenario!r}, N in {cfg.n_range}, {remaining} timesteps to go, out {out}")
         model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None,
                     progress_bar=cfg.progress_bar)
         model_path = out / "model.zip"
@@ -437,6 +465,7 @@ def run_from_cli(args) -> int:
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     overrides = {"out_dir": args.out, "total_timesteps": args.timesteps, "seed": args.seed,
                  "scenario": args.scenario, "n_envs": args.envs, "workers": args.workers,
+                 "vec_env": getattr(args, "vec_env", None),
                  "n_range": _parse_range(args.robots) if args.robots else None}
     cfg = cfg.replace(**{k: v for k, v in overrides.items() if v is not None})
     if args.smoke:

@@ -33,13 +33,21 @@ def test_info_rejects_unknown_json_key(tmp_path, capsys):
 
 def test_bench_json_schema(tmp_path):
     out = tmp_path / "bench.json"
-    assert main(["bench", "--robots", "2,4", "--steps", "50", "--json", str(out)]) == 0
+    assert main(["bench", "--robots", "2,4", "--steps", "50", "--envs", "4", "--json", str(out)]) == 0
     results = json.loads(out.read_text())["results"]
-    assert [r["n_robots"] for r in results] == [2, 4]
-    for r in results:
-        assert set(r) == {"n_robots", "env_steps_per_s", "agent_steps_per_s", "physics_steps_per_s", "ratio"}
+    rows = [r for r in results if r["backend"] != "adaptive"]
+    assert [(r["backend"], r["n_robots"]) for r in rows] == [("serial", 2), ("vector", 2), ("serial", 4),
+                                                             ("vector", 4)]
+    for r in rows:
+        assert set(r) == {"backend", "n_robots", "num_envs", "nthread", "env_steps_per_s",
+                          "agent_steps_per_s", "physics_steps_per_s", "ratio"}
         assert 0 < r["ratio"] <= 1.5
         assert r["agent_steps_per_s"] == r["env_steps_per_s"] * r["n_robots"]
+        assert r["num_envs"] == (1 if r["backend"] == "serial" else 4)
+    costs = [r for r in results if r["backend"] == "adaptive"]
+    assert [c["num_envs"] for c in costs] == [1, 4]
+    for cost in costs:
+        assert cost["n_robots"] == 8 and cost["us_per_step"] > 0 and cost["env_us_per_step"] > 0
 
 
 @pytest.mark.slow
@@ -47,3 +55,10 @@ def test_env_throughput_is_at_least_75_percent_of_raw_physics_at_n8():
     from transport_env.bench import bench_one
 
     assert bench_one(8, control_steps=3000).ratio >= 0.75
+
+
+@pytest.mark.slow
+def test_vector_env_throughput_is_at_least_90_percent_of_batch_step_at_n8():
+    from transport_env.bench import bench_vector
+
+    assert bench_vector(8, num_envs=32, control_steps=200).ratio >= 0.9
