@@ -74,6 +74,7 @@ METRIC_ROWS = (
     ("mean_grasp_force_N", "mean grasp force [N]", "{:.2f}"),
     ("effort", "effort [sum of squared normalised torques]", "{:.4f}"),
     ("max_abs_arm_deg", "max |arm angle| [deg]", "{:.1f}"),
+    ("payload_grounded_fraction", "payload on the floor [share of steps]", "{:.1%}"),
     ("failure", "failure", "{}"),
 )
 
@@ -207,7 +208,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
                    "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure",
                    "max_abs_arm_deg", "mean_grasp_force_N", "recovery_time_s", "in_band_fraction",
-                   "arm_at_stop_fraction")
+                   "arm_at_stop_fraction", "payload_grounded_fraction")
 VIDEO_FPS = 15
 VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""

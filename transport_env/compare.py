@@ -23,7 +23,7 @@ from transport_env.scenarios import get_scenario
 CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "speed_error_rel",
               "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
               "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
-              "in_band_fraction", "arm_at_stop_fraction", "wall_time_s")
+              "in_band_fraction", "arm_at_stop_fraction", "payload_grounded_fraction", "wall_time_s")
 PLOTTED_METRICS = (
     ("convergence_time_s", "convergence time [s]"),
     ("speed_error_rel", "speed error (rel.)"),
@@ -115,8 +115,9 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     lines = [
         "| policy | episodes | success | median conv. time [s] | median in band | median speed err. | "
         "median dir. err. [deg] | median yaw-rate RMS [rad/s] | median peak grasp force [N] | "
-        "median effort |" + (" recovered | median recovery [s] |" if events else ""),
-        "|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
+        "median effort | grounded (episodes, mean share of steps) |"
+        + (" recovered | median recovery [s] |" if events else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if events else ""),
     ]
     failures: dict[str, dict[str, int]] = {}
     for p in policies:
@@ -129,7 +130,9 @@ def summary_table(rows: list[EpisodeRow]) -> str:
             f"{_median([m.heading_error_deg for m in ms]):.2f} | "
             f"{_median([m.yaw_rate_rms for m in ms]):.4f} | "
             f"{_median([m.max_grasp_force_N for m in ms]):.2f} | "
-            f"{_median([m.effort for m in ms]):.3f} |"
+            f"{_median([m.effort for m in ms]):.3f} | "
+            f"{sum(m.payload_grounded_fraction > 0 for m in ms)}/{len(ms)}, "
+            f"{np.mean([m.payload_grounded_fraction for m in ms]):.1%} |"
             + (_recovery_cells(ms) if events else "")
         )
         counts: dict[str, int] = {}

@@ -31,6 +31,32 @@ LAYOUTS = ("even", "random", "explicit")
 MAX_TARGET_SPEED = 0.5
 """m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
 
+# Defaults that work for every N (v1): TransportConfig(n_robots=n) constructs and resets
+# for every n in [MIN_ROBOTS, MAX_ROBOTS] with every other field at its default.
+PAPER_PAYLOAD_MASS = 1.0
+"""kg, the paper's payload (section VI)."""
+DEFAULT_CAPACITY_SHARE = 0.75
+"""The default payload mass is the paper's 1 kg, capped at this share of the team's
+capacity (``robot.payload_capacity * n_robots``): 0.6 kg for N = 2, 0.9 kg for N = 3,
+1 kg from N = 4 on."""
+PAPER_PAYLOAD_RADIUS = 0.5
+"""m, the paper's disk (radius 0.5 m for 8 robots)."""
+RIM_PER_ROBOT = 2 * math.pi * PAPER_PAYLOAD_RADIUS / 8
+"""m of payload boundary per robot in the paper's scenario (0.39 m). The default disk's
+radius is the paper's 0.5 m, or larger so that each robot keeps this much rim (from
+N = 9 on; 2 m at N = 32): otherwise robots placed around a 0.5 m disk touch from about
+N = 12 on."""
+
+
+def default_payload_mass(n_robots: int, robot: RobotSpec) -> float:
+    """kg: ``min(PAPER_PAYLOAD_MASS, DEFAULT_CAPACITY_SHARE * capacity * n_robots)``."""
+    return round(min(PAPER_PAYLOAD_MASS, DEFAULT_CAPACITY_SHARE * robot.payload_capacity * n_robots), 9)
+
+
+def default_payload_radius(n_robots: int) -> float:
+    """m: ``max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 pi))``."""
+    return max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 * math.pi))
+
 
 @dataclass(frozen=True)
 class Placement:
@@ -130,7 +156,7 @@ class RewardWeights:
         progress_saturation: fraction of the target speed at which the direction
             term's progress weight reaches 1, in [0.05, 1] (near 0 the weight would
             pay the whole direction term to a payload that barely moves, the loophole
-            it exists to close). At 1.0 (the v0 default) the weight still
+            it exists to close). Default 0.5 (v1). At 1.0 (v0's default) the weight still
             rises as the payload reaches v_des, so the summed tracking terms are
             asymmetric about v_des: running slow by e loses e (linear), running fast
             loses only the speed kernel's (e/sigma)^2, and any speed spread puts a
@@ -146,7 +172,7 @@ class RewardWeights:
     arm_limit: float = 0.5
     speed_scale: float = 0.25
     arm_margin: float = 0.8
-    progress_saturation: float = 1.0
+    progress_saturation: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit"):
@@ -165,7 +191,11 @@ class TransportConfig:
         payload_shape: "disk", "rectangle" or "polygon".
         payload_size: disk radius (m); [length, width] of a rectangle (m); or a
             convex polygon's vertex list [[x, y], ...] (m), about its own origin.
+            Default (None, a disk only): ``default_payload_radius(n_robots)``, the
+            paper's 0.5 m up to N = 8, then 0.39 m of rim per robot.
         payload_mass: payload mass, kg; at most ``robot.payload_capacity * n_robots``.
+            Default (None): ``default_payload_mass``, the paper's 1 kg capped at 75% of
+            that capacity.
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
         payload_com_offset: [x, y] of the centre of mass from the shape's origin, m.
             The controller never sees it.
@@ -194,14 +224,18 @@ class TransportConfig:
             over and ends the episode, deg.
         payload_drop_m: the episode ends if the payload falls this far below its
             initial height, m.
+        end_on_payload_grounded: a payload touching the floor ends the episode
+            (termination reason ``payload_grounded``). False lets the episode go on; the
+            share of steps in contact is measured either way
+            (``EpisodeMetrics.payload_grounded_fraction``).
         robot: the robot design, ``RobotSpec``.
         reward: reward weights, ``RewardWeights``.
     """
 
     n_robots: int = 8
     payload_shape: str = "disk"
-    payload_size: Any = 0.5
-    payload_mass: float = 1.0
+    payload_size: Any = None
+    payload_mass: float | None = None
     payload_inertia: float = 0.33
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
     target_speed: float = 0.2
@@ -218,6 +252,7 @@ class TransportConfig:
     grasp_enabled: bool = True
     tip_angle_deg: float = 30.0
     payload_drop_m: float = 0.05
+    end_on_payload_grounded: bool = True
     robot: RobotSpec = field(default_factory=RobotSpec)
     reward: RewardWeights = field(default_factory=RewardWeights)
 
@@ -227,7 +262,14 @@ class TransportConfig:
         object.__setattr__(self, "reward", _coerce(RewardWeights, self.reward, "reward"))
         check_int_range("n_robots", self.n_robots, MIN_ROBOTS, MAX_ROBOTS)
         check_choice("payload_shape", self.payload_shape, PAYLOAD_SHAPES)
+        if self.payload_size is None:
+            if self.payload_shape != "disk":
+                raise ConfigError(f"payload_size is required for payload_shape={self.payload_shape!r} "
+                                  "(only a disk has a default size)")
+            object.__setattr__(self, "payload_size", default_payload_radius(self.n_robots))
         object.__setattr__(self, "payload_size", _normalise_size(self.payload_shape, self.payload_size))
+        if self.payload_mass is None:
+            object.__setattr__(self, "payload_mass", default_payload_mass(self.n_robots, self.robot))
         check_positive("payload_mass", self.payload_mass)
         capacity = self.robot.payload_capacity * self.n_robots
         if self.payload_mass > capacity + 1e-12:
@@ -253,8 +295,9 @@ class TransportConfig:
             )
         check_range("duration_s", self.duration_s, self.control_dt, 1e5)
         check_range("obs_noise", self.obs_noise, 0.0, 100.0)
-        if not isinstance(self.grasp_enabled, bool):
-            raise ConfigError(f"grasp_enabled must be true or false, got {self.grasp_enabled!r}")
+        for name in ("grasp_enabled", "end_on_payload_grounded"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         self._check_events()
         check_range("tip_angle_deg", self.tip_angle_deg, 1.0, 90.0)
         check_positive("payload_drop_m", self.payload_drop_m)
@@ -346,8 +389,19 @@ class TransportConfig:
         return int(round(self.duration_s / self.control_dt))
 
     def replace(self, **changes: Any) -> TransportConfig:
-        """A copy with some fields changed, validated again."""
+        """A copy with some fields changed, validated again.
+
+        A payload mass or disk radius that equals its default for this config (the rule
+        of ``default_payload_mass``/``default_payload_radius``) stays a default: it is
+        derived again for the new ``n_robots``/``robot``, so that
+        ``TransportConfig().replace(n_robots=2)`` is ``TransportConfig(n_robots=2)``.
+        """
         check_fields("config", changes, TransportConfig)
+        if "payload_mass" not in changes and self.payload_mass == default_payload_mass(self.n_robots, self.robot):
+            changes["payload_mass"] = None
+        if ("payload_size" not in changes and changes.get("payload_shape", self.payload_shape) == "disk"
+                and self.payload_shape == "disk" and self.payload_size == default_payload_radius(self.n_robots)):
+            changes["payload_size"] = None
         return dataclasses.replace(self, **changes)
 
     # JSON round trip.

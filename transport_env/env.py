@@ -13,13 +13,14 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError
-from transport_env.layout import Layout, make_layout
+from transport_env.errors import ActionError, ConfigError, check_fields
+from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import TransportPhysics
 
 RANDOM_LAYOUT_TRIES = 100
-"""A random layout is redrawn until no two robots touch, at most this often."""
+"""A random layout is redrawn until no two robots touch and the robots can hold the
+payload statically (``layout.static_load_problem``), at most this often."""
 
 ACTION_FIELDS: tuple[str, ...] = ("right_wheel_torque", "left_wheel_torque", "arm_torque")
 """Names of the action entries, each in [-1, 1] times its motor's torque limit."""
@@ -162,7 +163,11 @@ class TransportEnv(ParallelEnv):
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
                  **fields: Any):
-        config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
+        if config is None:
+            check_fields("config", fields, TransportConfig)
+            config = TransportConfig(**fields)
+        elif fields:
+            config = config.replace(**fields)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.config = config
@@ -192,6 +197,7 @@ class TransportEnv(ParallelEnv):
             self._payload_inertia0 = self.model.body_inertia[body].copy()
         self._tip_cos = math.cos(math.radians(config.tip_angle_deg))
         self._drop_limit = config.payload_drop_m if config.grasp_enabled else math.inf
+        self._end_on_ground = config.grasp_enabled and config.end_on_payload_grounded
         self._arm_limit = config.robot.arm_limit
         self._renderer = None
         self._step_count = 0
@@ -254,6 +260,7 @@ class TransportEnv(ParallelEnv):
             payload_height_drop=phys.payload_drop() if finite else 0.0,
             tip_cos=self._tip_cos,
             payload_drop_limit=self._drop_limit,
+            payload_grounded=finite and self._end_on_ground and phys.payload_floor_contact(),
         )
         self._bad_acc = bad_acc
         if reason == task.UNSTABLE:
@@ -353,14 +360,26 @@ class TransportEnv(ParallelEnv):
         self._mass_changed = factor != 1.0
 
     def _place_robots(self) -> None:
-        """Draw a layout whose robots do not touch; MuJoCo's collision check decides."""
+        """Draw a layout whose robots do not touch (MuJoCo's collision check decides) and
+        can hold the payload statically (``layout.static_load_problem``). A random layout
+        is redrawn; an even or explicit one that fails is refused with the reason."""
         tries = RANDOM_LAYOUT_TRIES if self.config.layout == "random" else 1
+        problem = None
         for _ in range(tries):
             self.layout = make_layout(self.config, self._rng)
+            if self.config.grasp_enabled:
+                problem = static_load_problem(self.config, self.layout)
+                if problem is not None:
+                    continue
             self.physics.reset(self.layout)
             contacts = self.physics.robot_contacts()
             if not contacts:
                 return
+            problem = None
+        if problem is not None:
+            raise ConfigError(f"layout={self.config.layout!r} cannot carry the payload "
+                              f"({self.config.payload_mass:g} kg, n_robots={self.config.n_robots})"
+                              + (f" in {tries} draws; last draw: " if tries > 1 else ": ") + problem)
         raise_overlap(self.config, contacts)
 
     def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -430,8 +449,6 @@ class TransportEnv(ParallelEnv):
 
 
 def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:
-    from transport_env.errors import ConfigError
-
     pairs = ", ".join(f"robot_{a}/robot_{b}" for a, b in contacts[:4])
     raise ConfigError(
         f"layout={config.layout!r} puts robots in contact ({pairs}) for n_robots={config.n_robots}; "

@@ -48,10 +48,14 @@ def run_episode(
     )}
     diag: dict[str, list] = {}
     reason = None
+    steps = grounded = 0
     while env.agents:
         actions = policy.act(obs)
         obs, _, term, _, info = env.step(actions)
         reason = info[env.possible_agents[0]]["termination_reason"]
+        steps += 1
+        # Counted before the break: the step that ends the episode may be the contact.
+        grounded += env.physics.payload_floor_contact()
         if reason is not None:
             break
         gs = env.global_state()
@@ -81,6 +85,7 @@ def run_episode(
         termination_reason=reason,
         arm_limit=config.robot.arm_limit,
         event_times=event_times(config),
+        payload_grounded_fraction=grounded / max(steps, 1),
     )
     metrics = episode_metrics(traj, seed)
     return EpisodeResult(metrics, traj if record else None, time.perf_counter() - start)
@@ -121,7 +126,7 @@ def summary(results: list[EpisodeResult]) -> dict:
     metrics = [r.metrics for r in results]
     out["success_rate"] = float(np.mean([m.converged for m in metrics]))
     for key in ("in_band_fraction", "speed_error_rel", "heading_error_deg", "yaw_rate_rms", "lateral_drift_m",
-                "effort"):
+                "effort", "payload_grounded_fraction"):
         out[key] = float(np.mean([getattr(m, key) for m in metrics]))
     for failure in sorted({m.failure for m in metrics if m.failure is not None}):
         out[f"failure_{failure}"] = float(np.mean([m.failure == failure for m in metrics]))

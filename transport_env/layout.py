@@ -4,6 +4,24 @@ A placement fixes, for each robot, the grasp point on the payload boundary (payl
 frame), the arm angle phi and the heading theta. The core position follows from the
 holonomic constraint, eq. (9) of the paper with the payload at the origin and unrotated:
 ``core = grasp - arm_length * [cos(theta + phi), sin(theta + phi)]``.
+
+Static feasibility (v1, ``static_load_check``). With hinge grasps the payload's weight
+loads the robots with vertical forces and with moments about horizontal axes (with N = 2
+the whole moment of the weight about the chord between the grasp points). A layout is
+accepted only if the robots can hold that statically:
+
+1. Grasp loads: vertical forces ``F_i`` and horizontal moments ``M_i`` at the grasp
+   points in equilibrium with the payload's weight (at its centre of mass, the heaviest
+   mass a ``mass_change`` gives), chosen to minimise ``sum F_i^2 + |M_i|^2 / a^2``,
+   ``a`` the distance from a robot's centre to its nearest support edge. That is the
+   load sharing of a rigid payload on identical compliant supports: the forces vary
+   linearly over the grasp points, and moments appear only where forces cannot balance
+   the weight (N = 2, or grasps on one line).
+2. Tipping: each robot's support polygon is the convex hull of its wheel and caster
+   contact points. About every edge, the restoring moment of the robot's own weight
+   (core and wheels at its centre, arm at the arm's centre) and of its grasp load must
+   stay at least ``STATIC_TIP_MARGIN`` of the robot's unloaded restoring moment about
+   that edge. Less leaves no margin for the inertial loads of carrying.
 """
 
 from __future__ import annotations
@@ -15,6 +33,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError
+from transport_env.robot import GRAVITY, RobotSpec
 
 RANDOM_ARM_DIRECTION_SPREAD = math.radians(45.0)
 """layout='random': the arm points inward within this angle of the inward normal."""
@@ -25,6 +44,9 @@ RANDOM_JITTER_FRACTION = 0.3
 of the even spacing, either way."""
 BOUNDARY_TOLERANCE = 1e-3
 """m. An explicit grasp point must lie this close to the payload boundary."""
+STATIC_TIP_MARGIN = 0.6
+"""Share of a robot's unloaded tipping moment (about each edge of its support polygon)
+that must remain under the static grasp load for a layout to be accepted."""
 
 
 @dataclass(frozen=True)
@@ -134,3 +156,99 @@ def _from_grasp(grasp: np.ndarray, phi: np.ndarray, theta: np.ndarray, arm_lengt
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def support_points(spec: RobotSpec) -> np.ndarray:
+    """(6, 2) floor contact points of one robot in its own frame: wheels, then casters."""
+    cx, cy = spec.caster_offset
+    b = spec.half_track
+    return np.array([(0.0, -b), (0.0, b), (cx, cy), (cx, -cy), (-cx, cy), (-cx, -cy)])
+
+
+def _hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull of 2-D points, counter-clockwise (Andrew's monotone chain)."""
+    pts = sorted(map(tuple, points))
+
+    def half(seq):
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 1e-12:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(reversed(pts))
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def grasp_loads(config: TransportConfig, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """(F (N,), M (N, 2)): the static grasp loads on the payload (module docstring, step 1), N and N m."""
+    n = layout.n
+    factor = max(1.0, config.mass_change.factor) if config.mass_change is not None else 1.0
+    weight = config.payload_mass * factor * GRAVITY
+    cx, cy = config.payload_com_offset
+    x, y = layout.grasp_points[:, 0], layout.grasp_points[:, 1]
+    # Equilibrium of the payload: sum F = W; moments about the origin (x and y).
+    A = np.zeros((3, 3 * n))
+    A[0, :n] = 1.0
+    A[1, :n], A[1, n:2 * n] = y, 1.0
+    A[2, :n], A[2, 2 * n:] = -x, 1.0
+    b = np.array([weight, cy * weight, -cx * weight])
+    a = _edge_distance(config.robot)
+    w_inv = np.concatenate([np.ones(n), np.full(2 * n, a * a)])  # inverse cost weights
+    u = w_inv * (A.T @ np.linalg.solve((A * w_inv) @ A.T, b))
+    return u[:n], np.stack([u[n:2 * n], u[2 * n:]], axis=1)
+
+
+def _edge_distance(spec: RobotSpec) -> float:
+    hull = _hull(support_points(spec))
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1)[:, None]
+    return float(np.min(np.sum(hull * normals, axis=1)))
+
+
+def tip_margins(config: TransportConfig, layout: Layout) -> np.ndarray:
+    """(N,) each robot's smallest ratio, over its support edges, of restoring moment
+    under the static grasp load to restoring moment unloaded (module docstring, step 2)."""
+    spec = config.robot
+    force, moment = grasp_loads(config, layout)
+    hull = _hull(support_points(spec))
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1) / np.linalg.norm(edges, axis=1)[:, None]
+    body_weight = (spec.core_mass + 2 * spec.wheel_mass) * GRAVITY
+    arm_weight = spec.arm_mass * GRAVITY
+    margins = np.zeros(layout.n)
+    for i in range(layout.n):
+        c, s = math.cos(layout.headings[i]), math.sin(layout.headings[i])
+        rot = np.array([[c, -s], [s, c]])
+        q = layout.core_positions[i] + hull @ rot.T  # support polygon, world frame
+        nrm = normals @ rot.T
+        arm_dir = np.array([math.cos(layout.headings[i] + layout.arm_angles[i]),
+                            math.sin(layout.headings[i] + layout.arm_angles[i])])
+        arm_com = layout.core_positions[i] + spec.arm_com * arm_dir
+        unloaded = np.zeros(len(q))
+        loaded = np.zeros(len(q))
+        for k in range(len(q)):
+            reach = lambda p, k=k: float(np.dot(q[k] - p, nrm[k]))  # noqa: E731
+            unloaded[k] = body_weight * reach(layout.core_positions[i]) + arm_weight * reach(arm_com)
+            # The robot carries F_i down at the grasp point and the moment -M_i; a
+            # moment m tips it over edge k by m . (z x n_k).
+            tip_axis = np.array([-nrm[k, 1], nrm[k, 0]])
+            loaded[k] = unloaded[k] + force[i] * reach(layout.grasp_points[i]) + float(moment[i] @ tip_axis)
+        margins[i] = float(np.min(loaded / unloaded))
+    return margins
+
+
+def static_load_problem(config: TransportConfig, layout: Layout) -> str | None:
+    """Why ``layout`` cannot hold the payload statically (module docstring), or None."""
+    margins = tip_margins(config, layout)
+    worst = int(np.argmin(margins))
+    if margins[worst] >= STATIC_TIP_MARGIN:
+        return None
+    force, moment = grasp_loads(config, layout)
+    return (f"robot_{worst} would keep only {margins[worst]:.0%} of its tipping moment under the "
+            f"payload's static load (grasp force {force[worst]:.2f} N, moment "
+            f"{float(np.linalg.norm(moment[worst])):.2f} N m; at least {STATIC_TIP_MARGIN:.0%} is "
+            f"required): move the grasp points so that the line or polygon through them surrounds "
+            f"the payload's centre of mass, or lighten the payload")

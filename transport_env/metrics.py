@@ -22,13 +22,18 @@ Definitions (``v`` is the payload CoM velocity, ``gamma`` the target direction):
         within ``ARM_LIMIT_MARGIN_DEG`` of its joint limit, i.e. on its stop. A
         controller that leans its arms on the stops has a rigid link it can push
         against, but a unilateral one: the arms bounce, and the payload speed with them.
+    payload_grounded_fraction: the share of the episode's control steps after which the
+        payload touched the floor (any MuJoCo contact between the payload and the floor).
+        The robots are meant to carry it: anything above 0 means the floor took part
+        of its weight. By default the first contact ends the episode
+        (``payload_grounded``), so there it is 1 / (steps taken).
     recovery_time_s: for episodes with events (a mass change, a motor failure, the start
         of a new schedule leg), the longest over events of the time from the event
         until |v| stays within ``SPEED_TOLERANCE`` of v_des and its direction within
         ``RECOVERY_DIRECTION_TOLERANCE_DEG`` of gamma, up to the next event or the end.
         None if there are no events or the payload never recovers from one.
     failure: None if converged, else the first that applies of the env's termination
-        reason (tip_over, payload_drop, unstable), ``arm_at_limit`` (an arm within
+        reason (tip_over, payload_drop, payload_grounded, unstable), ``arm_at_limit`` (an arm within
         ``ARM_LIMIT_MARGIN_DEG`` of its joint limit at the end: the manifold is
         unreachable there, paper Assumption IV.1) and ``not_converged``.
 """
@@ -70,6 +75,7 @@ class Trajectory:
     termination_reason: str | None
     arm_limit: float
     event_times: tuple[float, ...] = ()  # mass changes, motor failures, schedule legs after the first
+    payload_grounded_fraction: float = 0.0  # share of control steps with payload-floor contact
 
     @property
     def target_speed(self) -> float:
@@ -99,6 +105,7 @@ class EpisodeMetrics:
     recovery_time_s: float | None = None
     in_band_fraction: float = math.nan
     arm_at_stop_fraction: float = math.nan
+    payload_grounded_fraction: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -203,4 +210,5 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         recovery_time_s=recovery_time(traj),
         in_band_fraction=float(1.0 - np.mean(out_of_band(vel, traj.target_speeds[steady], gamma))),
         arm_at_stop_fraction=float(np.mean(at_stop)),
+        payload_grounded_fraction=float(traj.payload_grounded_fraction),
     )

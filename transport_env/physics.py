@@ -13,7 +13,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig
 from transport_env.layout import Layout
-from transport_env.scene import build_model, yaw_quat
+from transport_env.scene import GRASP_HINGE_SPAN, build_model, yaw_quat
 
 _FREE_QPOS = 7
 _FREE_DOF = 6
@@ -95,17 +95,25 @@ class TransportPhysics:
             pj = jid("payload_root")
             self.payload_qpos = int(m.jnt_qposadr[pj])
             self.payload_dof = int(m.jnt_dofadr[pj])
-            self.payload_site = np.array(
-                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"payload_grasp_{i}") for i in robots]
-            )
-            self.grasp_eq = np.array(
-                [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"grasp_{i}") for i in robots]
-            )
+            def site(name: str) -> int:
+                return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+
+            def eq(name: str) -> int:
+                return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, name)
+
+            self.payload_site = np.array([site(f"payload_grasp_{i}") for i in robots])
+            self.payload_site_top = np.array([site(f"payload_grasp_{i}_top") for i in robots])
+            # (N, 2): the two stacked connects of each robot's hinge grasp (scene.py).
+            self.grasp_eq = np.array([[eq(f"grasp_{i}"), eq(f"grasp_{i}_top")] for i in robots])
             # The sites are compiled at the payload origin, so MuJoCo marks them as
             # sharing the body frame and would ignore the site_pos set at reset.
             m.site_sameframe[self.payload_site] = 0
+            m.site_sameframe[self.payload_site_top] = 0
             self._eq_row_of = np.full(m.neq, -1)
-            self._eq_row_of[self.grasp_eq] = np.arange(self.n)
+            self._eq_row_of[self.grasp_eq[:, 0]] = np.arange(self.n)
+            self._eq_row_of[self.grasp_eq[:, 1]] = np.arange(self.n)
+            self.floor_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+            self.payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "payload_geom")
             self.payload_initial_height = float(config.robot.grasp_height)
 
     def _subtree_geoms(self, body: int) -> np.ndarray:
@@ -138,6 +146,8 @@ class TransportPhysics:
             # compiled model serve every layout.
             m.site_pos[self.payload_site, :2] = layout.grasp_points
             m.site_pos[self.payload_site, 2] = 0.0
+            m.site_pos[self.payload_site_top, :2] = layout.grasp_points
+            m.site_pos[self.payload_site_top, 2] = GRASP_HINGE_SPAN
         mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------ act
@@ -255,11 +265,15 @@ class TransportPhysics:
         return v_com, w
 
     def grasp_forces(self) -> np.ndarray:
-        """(N, 3) constraint force of each grasp, world frame, N.
+        """(N, 3) net constraint force of each grasp on the payload, world frame, N.
 
-        Read from the ``efc_force`` rows of each ``connect`` equality. MuJoCo's rows
-        act on site1 (the arm tip); the payload receives the opposite, which is what is
-        returned here, so at rest the z components add up to the payload's weight.
+        Read from the ``efc_force`` rows (``efc_type == mjCNSTR_EQUALITY``) of the two
+        ``connect`` equalities of each robot's hinge grasp, summed per robot: the pair's
+        couple (equal and opposite horizontal forces over ``GRASP_HINGE_SPAN``, the
+        moment that keeps the payload level) cancels in the sum, which is the force the
+        grasp transmits. MuJoCo's rows act on site1 (the arm tip); the payload receives
+        the opposite, which is what is returned here, so at rest the z components add
+        up to the payload's weight.
         """
         d = self.data
         nefc = d.nefc
@@ -267,10 +281,26 @@ class TransportPhysics:
         rows = np.flatnonzero(d.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
         if rows.size:
             robot = self._eq_row_of[d.efc_id[rows]]
+            # Every equality is a connect (3 rows, x y z, consecutive); an inactive
+            # one (eq_active = 0) has no rows at all.
+            component = np.arange(rows.size) % 3
             keep = robot >= 0
-            rows, robot = rows[keep], robot[keep]
-            forces[robot, np.arange(rows.size) % 3] = -d.efc_force[rows]
+            np.add.at(forces, (robot[keep], component[keep]), -d.efc_force[rows[keep]])
         return forces
+
+    def payload_floor_contact(self) -> bool:
+        """Is the payload touching the floor (any active MuJoCo contact between them)?"""
+        d = self.data
+        if not self.grasp_enabled or d.ncon == 0:
+            return False
+        g1, g2 = d.contact.geom1, d.contact.geom2
+        hit = ((g1 == self.payload_geom) & (g2 == self.floor_geom)) | (
+            (g2 == self.payload_geom) & (g1 == self.floor_geom))
+        return bool(hit.any())
+
+    def payload_tilt(self) -> float:
+        """Angle of the payload's plane from horizontal, rad."""
+        return math.acos(min(1.0, float(self.data.xmat[self.payload_body, 8])))
 
     def grasp_residuals(self) -> np.ndarray:
         """(N,) distance between each arm tip and its grasp point, m."""

@@ -7,11 +7,26 @@ every seeded layout.
 
 Names (looked up by ``transport_env.physics``, never by index):
     payload, payload_root, payload_grasp_{i}: the payload body, its free joint and
-        the grasp point of robot i on its boundary.
+        the grasp point of robot i on its boundary; payload_grasp_{i}_top the point
+        ``GRASP_HINGE_SPAN`` above it.
     robot_{i}, robot_{i}_root: robot i's core body and free joint.
     robot_{i}_wheel_right / _left: wheel bodies, hinge joints and motors.
-    robot_{i}_arm: the arm body, hinge joint and motor; robot_{i}_grasp its tip site.
-    grasp_{i}: the ``connect`` equality between robot_{i}_grasp and payload_grasp_{i}.
+    robot_{i}_arm: the arm body, hinge joint and motor; robot_{i}_grasp its tip site,
+        robot_{i}_grasp_top the point ``GRASP_HINGE_SPAN`` above it.
+    grasp_{i}, grasp_{i}_top: the two ``connect`` equalities of robot i's grasp,
+        robot_{i}_grasp to payload_grasp_{i} and robot_{i}_grasp_top to
+        payload_grasp_{i}_top.
+
+The grasp (v1). The paper's planar point grasp lets the payload turn about the grasp
+point in the plane only; in 3D that is a hinge about the vertical through the grasp
+point. MuJoCo has no hinge equality, and the payload must stay a free body (a kinematic
+hinge would make it a child of one arm), so each grasp is two ``connect`` (ball-joint)
+equalities stacked on that vertical, ``GRASP_HINGE_SPAN`` apart. Two coincident-axis
+balls leave exactly the rotation about the line through them free: a vertical hinge.
+The pair carries the moment that tips the payload as a couple of horizontal forces over
+the span, so the couple's stiffness, set by the span and the equality ``solref``, is
+the hinge's roll/pitch stiffness (``GRASP_SOLREF``). v0's single ``connect`` let the
+payload swing about the line through two grasp points, and with N = 2 rest on the floor.
 """
 
 from __future__ import annotations
@@ -30,6 +45,24 @@ PAYLOAD_COM_DROP = 0.03
 """m. The payload's centre of mass sits this far below the grasp plane, as a load slung
 under a carrying frame. With only two point grasps (N = 2) the payload could otherwise
 roll freely about the line through them; hanging below it, it is a stable pendulum."""
+GRASP_HINGE_SPAN = 0.03
+"""m. Vertical distance between the two ``connect`` points of one grasp (a 3 cm tall
+gripper). The hinge's tilt stiffness grows with its square."""
+GRASP_SOLREF = "0.004 1"
+"""``solref`` of the grasp equalities: time constant 4 ms (MuJoCo's floor for a 2 ms
+step is 2 x timestep) instead of the default 20 ms; the couple over 3 cm is soft at
+20 ms (docs/v1.md has the probe's numbers)."""
+GRASP_SOLIMP = "0.99 0.99 0.001"
+"""``solimp`` of the grasp equalities: impedance 0.99 instead of MuJoCo's 0.9-0.95, so
+the constraint's steady violation under load is about ten times smaller."""
+CONTACT_SOLREF = "0.004 1"
+CONTACT_SOLIMP = "0.95 0.99 0.001"
+"""Contact ``solref``/``solimp`` of every geom (wheels, casters, chassis, payload,
+floor). With hinge grasps a payload moment reaches the robots' cores; soft contacts let
+the cores lean by it, a leaning arm axis turns the carried load into a torque about
+the arm and wheel joints, and a robot team at zero action creeps. At MuJoCo's default
+contacts (20 ms, 0.9-0.95) two robots holding a chord 11 cm from the centre of mass
+crept 108 mm in 60 s; with these 1 mm (docs/v1.md)."""
 ARM_STOP_COMPLIANCE = 0.01
 """rad (0.57 deg). MuJoCo's joint stops are soft: pressed by the arm motor and the
 payload, the arm goes a few tenths of a degree past the modelled range. The range is
@@ -127,6 +160,7 @@ def _robot_xml(i: int, spec: RobotSpec) -> str:
         <geom type="capsule" fromto="0 0 0 {spec.arm_length} 0 0" size="0.006" {_NO_COLLISION}
               mass="0" rgba="{_ARM_RGBA}"/>
         <site name="robot_{i}_grasp" pos="{spec.arm_length} 0 0" size="0.008"/>
+        <site name="robot_{i}_grasp_top" pos="{spec.arm_length} 0 {GRASP_HINGE_SPAN}" size="0.005"/>
       </body>
     </body>"""
 
@@ -149,7 +183,8 @@ def _payload_xml(config: TransportConfig) -> tuple[str, str]:
     # its yaw inertia (perpendicular-axis theorem), split evenly here.
     cx, cy = config.payload_com_offset
     sites = "\n".join(
-        f'      <site name="payload_grasp_{i}" pos="0 0 0" size="0.01" rgba="0 1 0 1"/>'
+        f'      <site name="payload_grasp_{i}" pos="0 0 0" size="0.01" rgba="0 1 0 1"/>\n'
+        f'      <site name="payload_grasp_{i}_top" pos="0 0 0" size="0.005" rgba="0 1 0 1"/>'
         for i in range(config.n_robots)
     )
     body = f"""
@@ -173,8 +208,10 @@ def build_xml(config: TransportConfig) -> str:
     if config.grasp_enabled:
         payload_asset, payload_body = _payload_xml(config)
         connects = "\n".join(
-            f'    <connect name="grasp_{i}" site1="robot_{i}_grasp" site2="payload_grasp_{i}"/>'
+            f'    <connect name="grasp_{i}{end}" site1="robot_{i}_grasp{end}" '
+            f'site2="payload_grasp_{i}{end}" solref="{GRASP_SOLREF}" solimp="{GRASP_SOLIMP}"/>'
             for i in range(config.n_robots)
+            for end in ("", "_top")
         )
         equality = f"  <equality>\n{connects}\n  </equality>"
     actuators = "\n".join(
@@ -186,7 +223,7 @@ def build_xml(config: TransportConfig) -> str:
             ("arm", config.robot.arm_torque_limit),
         )
     )
-    return f"""<mujoco model="transport_v0">
+    return f"""<mujoco model="transport_v1">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{config.physics_dt}" integrator="implicitfast" cone="elliptic"
           gravity="0 0 {-GRAVITY}"/>
@@ -200,6 +237,9 @@ def build_xml(config: TransportConfig) -> str:
     <material name="grid" texture="grid" texrepeat="1 1" texuniform="true"/>
     {payload_asset}
   </asset>
+  <default>
+    <geom solref="{CONTACT_SOLREF}" solimp="{CONTACT_SOLIMP}"/>
+  </default>
   <worldbody>
     <light name="sun" pos="0 0 6" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid" friction="1 0.005 0.0001"

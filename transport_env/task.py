@@ -21,8 +21,9 @@ MIN_SPEED_SCALE = 0.05
 # Named reasons an episode terminates early.
 TIP_OVER = "tip_over"
 PAYLOAD_DROP = "payload_drop"
+PAYLOAD_GROUNDED = "payload_grounded"
 UNSTABLE = "unstable"
-TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE)
+TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, PAYLOAD_GROUNDED, UNSTABLE)
 
 UNSTABLE_SPEED = 50.0
 """m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion."""
@@ -104,10 +105,12 @@ def termination_reason(
     payload_height_drop: float,
     tip_cos: float,
     payload_drop_limit: float,
+    payload_grounded: bool = False,
 ) -> str | None:
     """The named reason the episode must end now, or None.
 
-    ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when there is no payload.
+    ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when there is no payload;
+    ``payload_grounded``: the payload touches the floor and that ends the episode.
     """
     if not finite or new_bad_acc_warnings > 0 or not max_abs_velocity <= UNSTABLE_SPEED:
         return UNSTABLE
@@ -115,4 +118,6 @@ def termination_reason(
         return TIP_OVER
     if payload_height_drop > payload_drop_limit:
         return PAYLOAD_DROP
+    if payload_grounded:
+        return PAYLOAD_GROUNDED
     return None
