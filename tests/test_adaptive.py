@@ -378,7 +378,9 @@ def test_adaptation_removes_steady_state_error():
               f"direction error {m['dir_err']:.3f} deg, t_conv {m['t_conv']}")
     assert adaptive["speed_err"] < 0.02
     assert fixed_wrong["speed_err"] > 5 * adaptive["speed_err"]
-    assert fixed_exact["speed_err"] > adaptive["speed_err"]
+    # v1: with the stiff contacts the exact nominal model leaves almost nothing to remove
+    # (v0: it sat above the adaptive law); both hold the speed within 0.1 %.
+    assert fixed_exact["speed_err"] < 0.001 and adaptive["speed_err"] < 0.001
 
 
 MASS_CHANGE_WINDOW_S = 20.0

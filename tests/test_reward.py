@@ -44,8 +44,9 @@ def test_tracking_terms_peak_at_the_target_velocity():
     at_rest = reward_terms(PayloadMotion(np.zeros(2), 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3),
                            1.4, w)
     assert at_rest["direction"] == 0.0 and at_rest["speed"] < 1e-6  # holding still earns nothing
-    half = reward_terms(PayloadMotion(0.1 * u, 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3), 1.4, w)
-    assert math.isclose(half["direction"], 0.5 * w.direction)
+    # progress weight: v.u / (progress_saturation v_des), full from half of v_des on (v1 default)
+    quarter = reward_terms(PayloadMotion(0.05 * u, 0.0), 0.2, gamma, np.zeros((3, 3)), np.zeros(3), 1.4, w)
+    assert math.isclose(quarter["direction"], 0.5 * w.direction)
     assert math.isclose(sideways["yaw_rate"], -w.yaw_rate * 0.09)
     assert math.isclose(sideways["effort"], -w.effort)
     assert math.isclose(sideways["arm_limit"], -w.arm_limit)
@@ -100,7 +101,7 @@ def test_progress_saturation_makes_the_tracking_terms_symmetric_about_the_target
                              np.zeros(3), 1.4, weights)
         return terms["speed"] + terms["direction"]
 
-    v0, saturated = RewardWeights(), RewardWeights(progress_saturation=0.5)
+    v0, saturated = RewardWeights(progress_saturation=1.0), RewardWeights(progress_saturation=0.5)
     for e in (0.01, 0.05, 0.2):
         slow, fast = 0.2 * (1 - e), 0.2 * (1 + e)
         # v0: running slow costs e more than running fast, which biases learners fast.
@@ -117,3 +118,32 @@ def test_progress_saturation_makes_the_tracking_terms_symmetric_about_the_target
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(ConfigError, match=r"reward.progress_saturation must be"):
             RewardWeights(progress_saturation=bad)
+
+
+def test_default_reward_is_symmetric_about_the_target_speed():
+    """v1's default (progress_saturation 0.5): the reward at v_des (1 + e) equals the reward
+    at v_des (1 - e) near v_des, and it peaks at v_des, for several targets and headings."""
+    from transport_env.config import RewardWeights
+    from transport_env.task import PayloadMotion, reward_terms, sum_terms
+
+    weights = RewardWeights()
+    assert weights.progress_saturation == 0.5
+    for v_des, heading_deg in ((0.2, 30.0), (0.1, -120.0), (0.35, 75.0)):
+        gamma = math.radians(heading_deg)
+        u = np.array([math.cos(gamma), math.sin(gamma)])
+
+        def reward(speed, v_des=v_des, gamma=gamma, u=u):
+            terms = reward_terms(PayloadMotion(speed * u, 0.0), v_des, gamma, np.zeros((3, 3)),
+                                 np.zeros(3), 1.4, weights)
+            return sum_terms(terms)
+
+        peak = reward(v_des)
+        for e in (0.005, 0.02, 0.1, 0.3):
+            fast, slow = reward(v_des * (1 + e)), reward(v_des * (1 - e))
+            assert math.isclose(fast, slow, rel_tol=1e-12), (v_des, e, fast, slow)
+            assert fast < peak
+        # and the old default is not symmetric: the check can fail
+        old = RewardWeights(progress_saturation=1.0)
+        terms = [sum_terms(reward_terms(PayloadMotion(s * u, 0.0), v_des, gamma, np.zeros((3, 3)),
+                                        np.zeros(3), 1.4, old)) for s in (1.02 * v_des, 0.98 * v_des)]
+        assert terms[0] - terms[1] > 0.019
