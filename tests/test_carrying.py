@@ -1,4 +1,5 @@
-"""The robots really carry the payload: it hangs on their arm tips, they do not tip."""
+"""The robots really carry the payload: it hangs on their arm tips, level, off the floor,
+and they do not tip (issue 12, "Done means" 1 and 3)."""
 
 import math
 
@@ -6,37 +7,156 @@ import numpy as np
 import pytest
 
 import transport_env
+from baselines.adaptive import AdaptiveController
+from transport_env.evaluation import run_episode
 from transport_env.robot import RobotSpec
+from transport_env.scenarios import get_scenario
 
 CAPACITY = RobotSpec().payload_capacity
+
+SINK_M, TILT_DEG, DRIFT_M = 0.005, 1.0, 0.01
+"""Issue 12's bounds for a payload held at rest: sink, tilt, horizontal drift."""
 
 
 def _max_tilt_deg(env):
     return math.degrees(math.acos(min(1.0, float(env.physics.uprightness().min()))))
 
 
-# Two point grasps are two ball joints: the payload is free to swing about the line
-# through them, and settles with its centre of mass below that line. Only the even
-# layout puts that line through the centre, so N = 2 is tested there; N >= 3 grasps
-# hold the payload in any layout.
-@pytest.mark.parametrize("n, layout", [(2, "even"), (4, "random"), (8, "random")])
-def test_zero_action_holds_the_payload_for_60_s(n, layout):
-    env = transport_env.parallel_env(n_robots=n, payload_mass=0.8, layout=layout, duration_s=60.0)
-    env.reset(seed=n)
-    start = env.global_state().payload_position
+def _hold(env, seed, policy=None):
+    """Run one episode (zero action, or ``policy``); the payload's worst sink, tilt and
+    floor contact, and its drift (start to end), measured at every control step."""
+    obs, _ = env.reset(seed=seed)
+    if policy is not None:
+        policy.reset(seed)
+    phys = env.physics
+    start = phys.payload_com()
     zero = {a: np.zeros(3) for a in env.agents}
-    worst_tilt = 0.0
+    sink = tilt = 0.0
+    grounded = 0
+    reason = None
     while env.agents:
-        _, _, term, _, info = env.step(zero)
-        assert not any(term.values()), info["robot_0"]["termination_reason"]
-        worst_tilt = max(worst_tilt, _max_tilt_deg(env))
-    end = env.global_state().payload_position
-    sink = start[2] - end[2]
-    drift = float(np.linalg.norm(end[:2] - start[:2]))
-    assert sink < 0.005, sink
-    assert drift < 0.01, drift
-    assert worst_tilt < 5.0, worst_tilt
-    assert math.isclose(env.data.time, 60.0, abs_tol=1e-6)
+        obs, _, term, _, info = env.step(zero if policy is None else policy.act(obs))
+        com = phys.payload_com()
+        sink = max(sink, start[2] - com[2])
+        tilt = max(tilt, math.degrees(phys.payload_tilt()))
+        grounded += phys.payload_floor_contact()
+        reason = info["robot_0"]["termination_reason"]
+    end = phys.payload_com()
+    return dict(sink=sink, tilt=tilt, grounded=grounded, reason=reason,
+                drift=float(np.linalg.norm(end[:2] - start[:2])), time=float(env.data.time))
+
+
+# Issue 12, Done 1: zero action for 60 s, 0.8 kg, random layouts, N = 2, 3, 4, 8, seeds
+# 0-5. N = 2 is the hard case (the whole moment of the weight about the chord goes
+# through the hinges) and cheap, so all its seeds run by default; the rest are slow.
+FAST = [(2, s) for s in range(6)] + [(3, 0), (4, 0), (8, 0)]
+SLOW = [(n, s) for n in (3, 4, 8) for s in range(6) if (n, s) not in FAST]
+
+
+def _check_zero_action(n, seed):
+    env = transport_env.parallel_env(n_robots=n, payload_mass=0.8, layout="random", duration_s=60.0)
+    m = _hold(env, seed)
+    assert m["reason"] is None and math.isclose(m["time"], 60.0, abs_tol=1e-6), m
+    assert m["grounded"] == 0, m
+    assert m["sink"] < SINK_M, m
+    assert m["tilt"] < TILT_DEG, m
+    assert m["drift"] < DRIFT_M, m
+
+
+@pytest.mark.parametrize("n, seed", FAST)
+def test_zero_action_holds_the_payload_level_for_60_s(n, seed):
+    _check_zero_action(n, seed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, seed", SLOW)
+def test_zero_action_holds_the_payload_level_for_60_s_full_grid(n, seed):
+    _check_zero_action(n, seed)
+
+
+ROBUST_N2_SEEDS = [s for s in range(50) if get_scenario("robust").config(s).n_robots == 2]
+
+
+@pytest.mark.parametrize("seed", ROBUST_N2_SEEDS)
+def test_two_robots_carry_the_payload_under_the_adaptive_controller(seed):
+    """The ``robust`` episodes with N = 2 (v0: seed 3 on the floor 100% of its steps,
+    seed 24 4%): under ``adaptive`` the payload stays level and off the floor, and once
+    converged it travels along a line parallel to the target: its cross-track offset
+    moves less than 1 cm from the convergence time to the end. (The total offset from
+    the start line, ``lateral_drift_m``, includes the start-up transient: 2.7 cm on seed 3.)"""
+    assert ROBUST_N2_SEEDS == [3, 24]
+    config = get_scenario("robust").config(seed)
+    env = transport_env.parallel_env(config)
+    m = _hold(env, seed, AdaptiveController.for_env(env))
+    assert m["reason"] is None, m
+    assert m["grounded"] == 0, m
+    assert m["sink"] < SINK_M, m
+    assert m["tilt"] < TILT_DEG, m
+    result = run_episode(AdaptiveController.for_env, config, seed)
+    metrics, traj = result.metrics, result.trajectory
+    assert metrics.payload_grounded_fraction == 0.0
+    assert metrics.converged, metrics
+    gamma = config.target_heading
+    offset = traj.payload_position[:, :2] - traj.payload_position[0, :2]
+    cross = math.cos(gamma) * offset[:, 1] - math.sin(gamma) * offset[:, 0]
+    settled = traj.time >= metrics.convergence_time_s
+    drift = float(np.abs(cross[settled] - cross[settled][0]).max())
+    print(f"seed {seed}: sink {m['sink'] * 1e3:.2f} mm, tilt {m['tilt']:.3f} deg, drift after "
+          f"convergence {drift * 1e3:.2f} mm, lateral_drift_m {metrics.lateral_drift_m:.4f}")
+    assert drift < DRIFT_M, drift
+
+
+class _LetGoOnOneSide:
+    """Zero action; at its first step it releases every grasp except the one furthest on
+    the payload's -x side (``data.eq_active``), as gripper failures would. (Releasing
+    only the +x half is not enough: the three robots left hold the payload as a lever,
+    the middle one pulling down, the payload tilted 0.014 deg.)"""
+
+    def __init__(self, env):
+        self.env = env
+
+    def reset(self, seed=None):
+        self.released = False
+
+    def act(self, observations):
+        phys = self.env.physics
+        if not self.released:
+            keep = int(np.argmin(self.env.layout.grasp_points[:, 0]))
+            side = np.array([i for i in range(phys.n) if i != keep])
+            self.env.data.eq_active[phys.grasp_eq[side].ravel()] = 0
+            self.released = True
+        return {a: np.zeros(3) for a in observations}
+
+
+@pytest.mark.parametrize("end", [True, False])
+def test_a_payload_on_the_floor_is_detected_and_ends_the_episode(end):
+    """Issue 12, Done 3: grasps released on all but one robot put the payload on the floor."""
+    config = transport_env.TransportConfig(n_robots=6, layout="even", payload_mass=0.8,
+                                           duration_s=3.0, end_on_payload_grounded=end)
+    result = run_episode(_LetGoOnOneSide, config, seed=0)
+    m = result.metrics
+    assert m.payload_grounded_fraction > 0.0
+    if end:
+        assert m.failure == "payload_grounded"
+        assert len(result.trajectory.time) < 300  # it ended early
+    else:
+        assert m.failure != "payload_grounded"
+        assert len(result.trajectory.time) == 300
+        assert m.payload_grounded_fraction > 0.5  # it rests there once down
+
+
+def test_the_full_grasp_holds_level_payloads_off_the_floor_and_reports_none():
+    config = transport_env.TransportConfig(n_robots=6, layout="even", payload_mass=0.8, duration_s=3.0)
+    m = run_episode(lambda env: _Zero(), config, seed=0).metrics
+    assert m.payload_grounded_fraction == 0.0 and m.failure != "payload_grounded"
+
+
+class _Zero:
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observations):
+        return {a: np.zeros(3) for a in observations}
 
 
 @pytest.mark.parametrize("n, layout", [(2, "even"), (4, "random")])

@@ -109,3 +109,14 @@ def test_out_of_range_actions_are_clipped():
     assert np.array_equal(ctrl, [1.0, -1.0, 1.0])
     wheel_torque = env.data.qfrc_actuator[env.physics.wheel_dof[0][0]]
     assert math.isclose(wheel_torque, env.config.robot.wheel_torque_limit)
+
+
+@pytest.mark.parametrize("n", range(2, 33))
+def test_every_default_works_for_every_team_size(n):
+    """Issue 12, Done 2: every field but n_robots at its default constructs and resets."""
+    env = transport_env.parallel_env(n_robots=n)
+    obs, infos = env.reset(seed=0)
+    assert len(obs) == n and env.physics.payload_floor_contact() is False
+    assert env.config.payload_mass == pytest.approx(min(1.0, 0.75 * 0.4 * n))
+    assert env.config.payload_size == pytest.approx(max(0.5, n * 0.0625))
+    assert env.config == transport_env.TransportConfig().replace(n_robots=n)  # a default stays one

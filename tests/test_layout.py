@@ -113,3 +113,50 @@ def test_thirty_two_robots_fit_a_large_payload():
     env = transport_env.parallel_env(n_robots=32, layout="even", payload_size=1.0, payload_mass=4.0)
     obs, _ = env.reset(seed=0)
     assert len(obs) == 32
+
+
+# ---------------------------------------------------------------------- v1: static feasibility
+def _two_robot_chord(d, radius=0.5):
+    """Two robots gripping a disk at the ends of the chord x = d, arms along the inward normal."""
+    y = math.sqrt(radius * radius - d * d)
+    return tuple(Placement(grasp_point=(d, gy), arm_angle_deg=0.0,
+                           heading_deg=math.degrees(math.atan2(-gy, -d))) for gy in (y, -y))
+
+
+def test_a_layout_that_cannot_hold_the_payload_statically_is_refused_with_the_reason():
+    """DESIGN's probe: with the chord 34 cm from the centre of mass both robots tip; no
+    controller can carry that, so an explicit layout is refused, naming robot and load."""
+    env = transport_env.parallel_env(n_robots=2, layout="explicit", payload_mass=0.8,
+                                     placements=_two_robot_chord(0.34))
+    with pytest.raises(ConfigError, match=r"cannot carry the payload.*robot_\d would keep only -?\d+% "
+                                          r"of its tipping moment.*at least 60%"):
+        env.reset(seed=0)
+    # 11 cm from it (the probe's carried case) is accepted.
+    transport_env.parallel_env(n_robots=2, layout="explicit", payload_mass=0.8,
+                               placements=_two_robot_chord(0.11)).reset(seed=0)
+
+
+def test_static_grasp_loads_balance_the_weight_and_random_layouts_keep_the_margin():
+    from transport_env.layout import STATIC_TIP_MARGIN, grasp_loads, tip_margins
+
+    for n in (2, 3, 5):
+        env = transport_env.parallel_env(n_robots=n, payload_mass=0.4 * n, payload_com_offset=(0.08, -0.05))
+        for seed in range(10):
+            env.reset(seed=seed)
+            force, moment = grasp_loads(env.config, env.layout)
+            g = env.layout.grasp_points
+            w = 0.4 * n * 9.81
+            assert math.isclose(force.sum(), w, rel_tol=1e-9)
+            assert math.isclose(float(g[:, 1] @ force + moment[:, 0].sum()), -0.05 * w, abs_tol=1e-9)
+            assert math.isclose(float(-g[:, 0] @ force + moment[:, 1].sum()), -0.08 * w, abs_tol=1e-9)
+            assert tip_margins(env.config, env.layout).min() >= STATIC_TIP_MARGIN
+            if n >= 3:  # forces alone balance the weight when grasps surround the CoM
+                assert np.abs(moment).max() < 0.05 * np.abs(force).max()
+
+
+def test_a_payload_too_heavy_for_any_random_layout_is_a_clear_error():
+    # 0.8 kg with its centre of mass 0.85 m off centre (past the rim, as a long handle
+    # would put it): no two-robot layout holds it.
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.8, payload_com_offset=(0.6, 0.6))
+    with pytest.raises(ConfigError, match=r"layout='random' cannot carry the payload .* in 100 draws"):
+        env.reset(seed=0)

@@ -23,12 +23,12 @@ __version__ = "0.1.0"
 
 
 def parallel_env(config: TransportConfig | None = None, render_mode: str | None = None, **fields):
-    """The ``transport_v0`` ParallelEnv; ``fields`` are ``TransportConfig`` fields."""
+    """The ``transport_v1`` ParallelEnv; ``fields`` are ``TransportConfig`` fields."""
     return TransportEnv(config=config, render_mode=render_mode, **fields)
 
 
 def env(config: TransportConfig | None = None, render_mode: str | None = None, **fields):
-    """The AEC form of ``transport_v0``, derived with PettingZoo's ``parallel_to_aec``."""
+    """The AEC form of ``transport_v1``, derived with PettingZoo's ``parallel_to_aec``."""
     return parallel_to_aec(parallel_env(config=config, render_mode=render_mode, **fields))
 
 

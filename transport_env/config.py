@@ -55,7 +55,7 @@ def default_payload_mass(n_robots: int, robot: RobotSpec) -> float:
 
 def default_payload_radius(n_robots: int) -> float:
     """m: ``max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 pi))``."""
-    return max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 * math.pi))
+    return round(max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 * math.pi)), 9)
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v0``."""
+"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v1``."""
 
 from __future__ import annotations
 
@@ -77,12 +77,14 @@ class TransportEnv(ParallelEnv):
     """N differential-drive robots with 1-DOF arms carry one payload (MuJoCo).
 
     ## Description
-    Each robot point-grasps the payload's boundary with the tip of its arm (a MuJoCo
-    ``connect`` constraint: a ball joint). The wheels roll on the floor through friction
+    Each robot point-grasps the payload's boundary with the tip of its arm: a hinge about
+    the vertical through the grasp point, so the payload turns about the grasp in the
+    plane only, as the paper's planar point grasp means in 3D (two MuJoCo ``connect``
+    constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor through friction
     contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
     rolling-resistance moment proportional to its contact's normal force, so a carried
     load is felt as drag); four passive frictionless casters keep the core level. The payload is a
-    free body held at grasp height by the robots alone. The team must move the payload
+    free body held at grasp height by the robots alone: no weld, no applied force. The team must move the payload
     at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
     communication and no knowledge of the payload or of N. This is the system of
     Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
@@ -129,11 +131,34 @@ class TransportEnv(ParallelEnv):
     ## Episode end
     Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
-    ``payload_drop_m`` below its start height), ``"unstable"`` (non-finite state,
+    ``payload_drop_m`` below its start height), ``"payload_grounded"`` (the payload
+    touches the floor: any MuJoCo contact between the payload's geom and the floor;
+    ``end_on_payload_grounded=False`` turns this ending off, and the evaluation harness
+    measures the share of steps in contact either way, ``payload_grounded_fraction``),
+    ``"unstable"`` (non-finite state,
     MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
     ``unstable`` ending the last finite observation is returned: no NaN is ever
     observed. Truncation: after ``duration_s`` of simulated time. Either way every
     agent finishes at once.
+
+    ## Layouts
+    ``layout="random"`` draws grasp points, arm angles and headings from the reset seed;
+    ``"even"`` spaces the robots evenly with arms along the inward normal; ``"explicit"``
+    takes ``placements``. A layout is accepted only if no two robots touch and the robots
+    can hold the payload statically: the payload's weight is shared over the grasps as
+    on identical compliant supports (vertical forces, plus moments about horizontal axes
+    where forces alone cannot balance it, as with N = 2), and every robot must keep at
+    least 60% (``layout.STATIC_TIP_MARGIN``) of its unloaded tipping moment about every
+    edge of its support polygon (wheel and caster contacts). A random layout that fails
+    is redrawn (up to 100 times); an even or explicit one is refused with a
+    ``ConfigError`` naming the robot, its load and the margin it keeps.
+
+    ## Defaults for every N
+    ``parallel_env(n_robots=n)`` works for every n in [2, 32] with every other field at
+    its default: the payload mass defaults to the paper's 1 kg capped at 75% of the
+    team's capacity (``robot.payload_capacity * n``: 0.6 kg for N = 2, 0.9 kg for N = 3),
+    and the disk radius to the paper's 0.5 m, grown from N = 9 on to keep the paper's
+    0.39 m of rim per robot (2 m at N = 32).
 
     ## Arguments
     ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
@@ -152,13 +177,24 @@ class TransportEnv(ParallelEnv):
     and velocity, robot poses, grasp forces); ``global_state()`` returns the same as a
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
-    ## Version history
+    ## Version History
+    * v1: the payload is really carried at every N. Each grasp is a vertical hinge (two
+      stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
+      which two robots let the payload swing about the line through their grasps and rest
+      on the floor (``robust`` seed 3: floor contact on 100% of steps). Contacts are
+      stiffer (``scene.CONTACT_SOLREF``/``CONTACT_SOLIMP``) so that the moment the hinges
+      pass to the robots does not make a team at rest creep. Layouts that cannot hold the
+      payload statically are redrawn or refused (see Layouts). New termination reason
+      ``payload_grounded`` (on by default) and metric ``payload_grounded_fraction``.
+      Defaults work for every N (v0's 1 kg default was above two robots' capacity). The
+      reward's ``progress_saturation`` defaults to 0.5, symmetric about v_des (v0's 1.0
+      rewarded running fast). PPO models trained on v0 are not retrained.
     * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
       reward term and ``RewardWeights.progress_saturation`` were added within v0; their
       defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
-    metadata = {"name": "transport_v0", "render_modes": ["rgb_array"], "render_fps": 100,
+    metadata = {"name": "transport_v1", "render_modes": ["rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
