@@ -66,7 +66,8 @@ def test_termination_is_not_marked_truncated(scenario_file):
     env = venv.envs[0]
     qadr = env.physics.root_qpos[1]
     # Let go of robot 1 (a teleported arm tip would jerk the stiff grasp), lift it clear of
-    # the floor (the stiff contacts would fling it out) and lay it on its side, as tests/test_robustness.py does; the next step sees it.
+    # the floor (the stiff contacts would fling it out) and lay it on its side, as
+    # tests/test_robustness.py does; the next step sees it.
     env.data.eq_active[env.physics.grasp_eq[1]] = 0
     env.data.qpos[qadr + 2 : qadr + 7] = [0.1, np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]
     _, _, dones, infos = venv.step(np.zeros((venv.num_envs, 3), dtype=np.float32))

@@ -36,7 +36,8 @@ def test_tip_over_ends_the_episode_with_its_name():
     phys = env.physics
     qadr = phys.root_qpos[1]
     # Let go of robot 1 (a teleported arm tip would jerk the stiff grasp), lift it clear of
-    # the floor (the stiff contacts would fling it out) and lay it on its side (90 deg roll) and let the next step see it.
+    # the floor (the stiff contacts would fling it out) and lay it on its side (90 deg
+    # roll); the next step sees it.
     env.data.eq_active[env.physics.grasp_eq[1]] = 0
     env.data.qpos[qadr + 2 : qadr + 7] = [0.1, np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]
     _, _, term, _, info = env.step({a: np.zeros(3) for a in env.agents})

@@ -397,10 +397,13 @@ class TransportConfig:
         ``TransportConfig().replace(n_robots=2)`` is ``TransportConfig(n_robots=2)``.
         """
         check_fields("config", changes, TransportConfig)
-        if "payload_mass" not in changes and self.payload_mass == default_payload_mass(self.n_robots, self.robot):
+        mass_is_default = self.payload_mass == default_payload_mass(self.n_robots, self.robot)
+        if "payload_mass" not in changes and mass_is_default:
             changes["payload_mass"] = None
-        if ("payload_size" not in changes and changes.get("payload_shape", self.payload_shape) == "disk"
-                and self.payload_shape == "disk" and self.payload_size == default_payload_radius(self.n_robots)):
+        size_is_default = (self.payload_shape == "disk"
+                           and self.payload_size == default_payload_radius(self.n_robots))
+        if ("payload_size" not in changes and size_is_default
+                and changes.get("payload_shape", self.payload_shape) == "disk"):
             changes["payload_size"] = None
         return dataclasses.replace(self, **changes)
 

@@ -83,9 +83,9 @@ class TransportEnv(ParallelEnv):
     constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor through friction
     contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
     rolling-resistance moment proportional to its contact's normal force, so a carried
-    load is felt as drag); four passive frictionless casters keep the core level. The payload is a
-    free body held at grasp height by the robots alone: no weld, no applied force. The team must move the payload
-    at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
+    load is felt as drag); four passive frictionless casters keep the core level. The payload
+    is a free body held at grasp height by the robots alone: no weld, no applied force. The
+    team must move the payload at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
     communication and no knowledge of the payload or of N. This is the system of
     Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
     Compatible with Holonomic Constraints".

@@ -227,15 +227,15 @@ def tip_margins(config: TransportConfig, layout: Layout) -> np.ndarray:
         arm_dir = np.array([math.cos(layout.headings[i] + layout.arm_angles[i]),
                             math.sin(layout.headings[i] + layout.arm_angles[i])])
         arm_com = layout.core_positions[i] + spec.arm_com * arm_dir
-        unloaded = np.zeros(len(q))
-        loaded = np.zeros(len(q))
-        for k in range(len(q)):
-            reach = lambda p, k=k: float(np.dot(q[k] - p, nrm[k]))  # noqa: E731
-            unloaded[k] = body_weight * reach(layout.core_positions[i]) + arm_weight * reach(arm_com)
-            # The robot carries F_i down at the grasp point and the moment -M_i; a
-            # moment m tips it over edge k by m . (z x n_k).
-            tip_axis = np.array([-nrm[k, 1], nrm[k, 0]])
-            loaded[k] = unloaded[k] + force[i] * reach(layout.grasp_points[i]) + float(moment[i] @ tip_axis)
+
+        def reach(point, q=q, nrm=nrm):  # per edge: how far inside the edge ``point`` is
+            return np.sum((q - point) * nrm, axis=1)
+
+        unloaded = body_weight * reach(layout.core_positions[i]) + arm_weight * reach(arm_com)
+        # The robot carries F_i down at the grasp point and the moment -M_i; a moment m
+        # tips it over edge k by m . (z x n_k).
+        tip_axis = np.stack([-nrm[:, 1], nrm[:, 0]], axis=1)
+        loaded = unloaded + force[i] * reach(layout.grasp_points[i]) + tip_axis @ moment[i]
         margins[i] = float(np.min(loaded / unloaded))
     return margins
 
