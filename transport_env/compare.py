@@ -24,6 +24,19 @@ CSV_FIELDS = ("policy", "seed", "n_robots", "converged", "convergence_time_s", "
               "heading_error_deg", "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N",
               "mean_grasp_force_N", "effort", "max_abs_arm_deg", "failure", "recovery_time_s",
               "in_band_fraction", "arm_at_stop_fraction", "payload_grounded_fraction", "wall_time_s")
+V0_MODELS = ("ppo_r1", "ppo_r2", "ppo_r3", "ppo_r4", "ppo_r5", "ppo_r6")
+"""PPO models trained on ``transport_v0`` (``agents/models``); until they are retrained on
+v1 every table and plot labels their rows ``(v0 model)``: they were trained on v0's ball
+grasp and reward and are evaluated here on v1."""
+
+
+def policy_label(spec: str) -> str:
+    """How tables and plots name the policy ``spec``: the spec, marked if it is a v0 model."""
+    if spec.startswith("ppo:") and Path(spec[4:]).stem in V0_MODELS:
+        return f"{spec} (v0 model)"
+    return spec
+
+
 PLOTTED_METRICS = (
     ("convergence_time_s", "convergence time [s]"),
     ("speed_error_rel", "speed error (rel.)"),
@@ -124,7 +137,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
         ms = [r.metrics for r in rows if r.policy == p]
         conv = [m.convergence_time_s for m in ms if m.convergence_time_s is not None]
         lines.append(
-            f"| {p} | {len(ms)} | {sum(m.converged for m in ms) / len(ms):.0%} | "
+            f"| {policy_label(p)} | {len(ms)} | {sum(m.converged for m in ms) / len(ms):.0%} | "
             f"{_median(conv):.1f} | {_median([m.in_band_fraction for m in ms]):.0%} | "
             f"{_median([m.speed_error_rel for m in ms]):.2%} | "
             f"{_median([m.heading_error_deg for m in ms]):.2f} | "
@@ -143,7 +156,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     lines += ["", "| policy | failures |", "|---|---|"]
     for p in policies:
         text = ", ".join(f"{k}: {v}" for k, v in sorted(failures[p].items())) or "none"
-        lines.append(f"| {p} | {text} |")
+        lines.append(f"| {policy_label(p)} | {text} |")
     return "\n".join(lines) + "\n"
 
 
@@ -165,7 +178,7 @@ def plot_metrics(rows: list[EpisodeRow], path: Path) -> None:
         for p in policies:
             vals = [getattr(r.metrics, key) for r in rows if r.policy == p]
             data.append([v for v in vals if v is not None and math.isfinite(v)] or [math.nan])
-        ax.boxplot(data, tick_labels=policies, showfliers=True)
+        ax.boxplot(data, tick_labels=[policy_label(p) for p in policies], showfliers=True)
         ax.tick_params(axis="x", labelrotation=20, labelsize=8)
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3, axis="y")
@@ -186,7 +199,7 @@ def plot_trajectories(trajectories: dict[str, Trajectory], seed: int, path: Path
     fig, ax = plt.subplots(figsize=(7, 6))
     for policy, traj in trajectories.items():
         p = traj.payload_position
-        ax.plot(p[:, 0], p[:, 1], lw=1.8, label=policy)
+        ax.plot(p[:, 0], p[:, 1], lw=1.8, label=policy_label(policy))
     if trajectories:
         # Same seed, same start and targets for every policy: draw once the path of a
         # payload that moved at the commanded velocity from t = 0. Along a schedule it

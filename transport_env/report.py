@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from transport_env.compare import EpisodeRow, run_comparison, summary_table, write_report
+from transport_env.compare import EpisodeRow, policy_label, run_comparison, summary_table, write_report
 from transport_env.errors import ConfigError
 from transport_env.scenarios import get_scenario
 
@@ -90,7 +90,8 @@ def converged(rows: list[EpisodeRow], policy: str) -> tuple[int, int]:
 def _suite_table(results: dict[str, list[EpisodeRow]], policies: list[str],
                  cell: Callable[[list[EpisodeRow], str], str]) -> str:
     """A markdown table, one row per suite, one column per policy: ``cell(rows, policy)``."""
-    lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+    header = " | ".join(policy_label(p) for p in policies)
+    lines = [f"| suite | {header} |", "|---|" + "---|" * len(policies)]
     for suite, rows in results.items():
         lines.append(f"| {suite} | " + " | ".join(cell(rows, p) for p in policies) + " |")
     return "\n".join(lines) + "\n"
@@ -136,7 +137,7 @@ def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path
     fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
     for k, p in enumerate(policies):
         rates = [k / n for k, n in (converged(results[suite], p) for suite in suites)]
-        ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=p)
+        ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=policy_label(p))
     ax.set_xticks(x, suites, rotation=30, ha="right")
     ax.set_ylabel("episodes converged")
     ax.set_ylim(0, 1.3)  # headroom for the legend above the bars
