@@ -49,11 +49,13 @@ Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first obse
   equilibrium: a robot that starts facing away swings round its grasp point (a pushed
   trailer) until it faces the target. With the default gains 15 of 20 layouts converged
   (all robots at ``gamma``), against 18 of 20 for ``"stabilised"``.
-* ``roles="arm_aware"`` (option; default ``"paper"``): a robot with ``|theta| > pi/2``
-  becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+ ratio * (pi -
-  |theta0|)`` stays inside the arm range less a margin; otherwise it is a pusher. It
-  keeps arms further from their limits; it converged in 18 of 20 layouts as well, but
-  not the same 18.
+* ``roles="arm_aware"`` (default since transport_v1; ``"paper"`` before): a robot with
+  ``|theta| > pi/2`` becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+
+  ratio * (pi - |theta0|)`` stays inside the arm range less a margin; otherwise it is a
+  pusher. ``"paper"`` makes every robot facing away a puller. On v0 both converged in 18
+  of 20 paper layouts, not the same 18. On v1's hinge grasp the paper rule left arms on
+  their stops in 7 of 50 ``robust`` episodes; arm_aware converged in 6 of those 7
+  (docs/v1.md, section 6).
 
 Additions to the paper's law, each a documented switch (defaults in brackets):
 
@@ -151,7 +153,7 @@ class AdaptiveController:
                  backward: str = "stabilised", theta0=None, nominal: RobotParams | None = None,
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
-                 ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
+                 ramp_s: float = 3.0, roles: str = "arm_aware", arm_budget_ratio: float = 1.25,
                  arm_budget_margin_deg: float = 10.0, replan: str = "restart",
                  replan_threshold_deg: float = 10.0, adapt_until_s: float | None = None):
         if backward not in BACKWARD_MODES:
