@@ -33,7 +33,7 @@ from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_range
 from transport_env.observation import OBS_FIELDS
 from transport_env.scenarios import Scenario, get_scenario, random_config
-from transport_env.task import REWARD_TERMS
+from transport_env.task import REWARD_TERMS, info_reward_terms
 
 RANDOM = "random"
 """``ConfigSource.scenario`` value for ``scenarios.random_config`` over ``n_range`` (the
@@ -99,7 +99,11 @@ class ConfigSource:
                               f"got {self.n_range}")
         object.__setattr__(self, "n_range", (int(lo), int(hi)))
         pairs = self.reward.items() if isinstance(self.reward, dict) else self.reward
-        object.__setattr__(self, "reward", tuple(sorted((str(k), float(v)) for k, v in pairs)))
+        try:
+            object.__setattr__(self, "reward", tuple(sorted((str(k), float(v)) for k, v in pairs)))
+        except (TypeError, ValueError):
+            raise ConfigError(f"reward must be an object of RewardWeights fields (or [name, value] "
+                              f"pairs), got {self.reward!r}") from None
         try:
             self._weights(RewardWeights())
         except TypeError as exc:
@@ -236,7 +240,7 @@ class EnvCopy:
         reward = float(rewards[first])
         self._return += reward
         self._length += 1
-        for name, value in infos[first]["reward_terms"].items():
+        for name, value in info_reward_terms(infos[first]).items():
             self._terms[name] += value
         terminated, truncated = terms[first], truncs[first]
         if not (terminated or truncated):
@@ -248,7 +252,7 @@ class EnvCopy:
             length=self._length,
             reward_terms=dict(self._terms),
             n_robots=len(agents),
-            termination_reason=infos[first]["termination_reason"],
+            termination_reason=env.termination_reason,
             seed=self._seed_now,
         )
         return self.reset(), reward, True, end
@@ -361,7 +365,7 @@ def dispatch(group: CopyGroup, cmd: str, data: Any) -> Any:
         return getattr(group, cmd)(*data)
     if cmd in ("spaces", "stats"):
         return getattr(group, cmd)()
-    raise ValueError(f"unknown command {cmd!r}")
+    raise RuntimeError(f"unknown command {cmd!r}")  # a bug in the parent, not user input
 
 
 def worker(remote, parent_remote, source: ConfigSource, copy_seeds: list[int],

@@ -19,12 +19,12 @@ target direction, ``l`` the arm length, ``v`` the target speed:
    ``q_ddot_r`` is its analytic time derivative using the measured ``theta_dot``,
    ``phi_dot``. ``sigma = +1`` for pushers, ``-1`` for pullers (backward manoeuvre).
 2. Control (eq. 27): ``tau = -K s + Y Theta_hat`` (``+ y0`` for the paper's P = 3
-   parameterisation), motor torques ``tau* = T^T tau`` (docs/DESIGN.md trap 1: the paper's
+   parameterisation), motor torques ``tau* = T^T tau`` (docs/design.md trap 1: the paper's
    ``T^{-1}`` is dimensionally wrong), normalised by the motor limits, clipped to [-1, 1].
 3. Adaptation (eq. 28): ``Theta_hat += -Gamma Y^T s dt`` (explicit Euler at ``dt``), with
    ``Gamma`` scaled per parameter (``baselines.gains``).
 
-Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first observed
+Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first observed
 ``|theta| > pi/2`` is a *puller*, the others *pushers*; chosen at the first ``act`` after
 ``reset`` and again whenever the robot sees its target change (``replan``).
 
@@ -37,40 +37,36 @@ Backward manoeuvre (footnote 1; docs/DESIGN.md trap 4). A robot whose first obse
   (``sigma = -1``), which makes ``theta = pi`` the stable equilibrium of eq. (23) instead
   of ``theta = 0``. At ``theta = pi`` both references agree with the consistent ones
   (``theta_dot_r = 0``, ``xi_dot_r = -v``): the paper's steady state, pullers at
-  ``gamma - 180 deg`` moving at ``-v``. During the turn the puller's heading reference is
+  180 deg from the target direction, moving at ``-v``. During the turn the puller's heading reference is
   not consistent with a translating payload (Prop. IV.2 and Theorem V.3 do not cover that
   transient): the arm absorbs the difference, by about ``1 + v_payload / v`` times the
   heading change. A puller that starts far from ``pi`` therefore needs a large arm swing
-  and may reach its joint limit, where the manifold is unreachable (docs/DESIGN.md trap 6,
+  and may reach its joint limit, where the manifold is unreachable (docs/design.md trap 6,
   failure mode "arm at limit").
 * ``backward="literal"``. The footnote read literally: ``v -> -v`` and ``theta -> theta -
   pi`` substituted in eq. (20). The two sign changes cancel, the reference is eq. (20)
   for everyone (``sigma = +1``), and there are no pullers. ``theta = pi`` is an unstable
   equilibrium: a robot that starts facing away swings round its grasp point (a pushed
-  trailer) until it faces the target. With the default gains 15 of 20 layouts converged
-  (all robots at ``gamma``), against 18 of 20 for ``"stabilised"``.
+  trailer) until it faces the target.
 * ``roles="arm_aware"`` (default since transport_v1; ``"paper"`` before): a robot with
   ``|theta| > pi/2`` becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+
   ratio * (pi - |theta0|)`` stays inside the arm range less a margin; otherwise it is a
-  pusher. ``"paper"`` makes every robot facing away a puller. On v0 both converged in 18
-  of 20 paper layouts, not the same 18. On v1's hinge grasp the paper rule left arms on
-  their stops in 7 of 50 ``robust`` episodes; arm_aware converged in 6 of those 7
-  (docs/v1.md, section 6).
+  pusher. ``"paper"`` makes every robot facing away a puller. It keeps arms further from
+  their limits; on v1's hinge grasp the paper rule left arms on their stops in more
+  ``robust`` episodes (docs/v1.md, section 6).
 
-Additions to the paper's law, each a documented switch (defaults in brackets):
+Additions to the paper's law, each a documented switch (defaults in brackets; what each
+is worth, measured, is in docs/controller.md):
 
 * ``ramp_s`` [3.0]: the speed reference ramps from 0 to ``v`` (smoothstep, its
   derivative is in ``q_ddot_r``) over the robot's own first ``ramp_s`` seconds, while a
   puller's heading reference uses the full ``v`` from the start, so that pullers turn
   before the payload gets going (the arm swing above shrinks towards ``1 x`` the turn).
-  ``0`` is the paper's step in ``v``: with the default gains 8 of 20 layouts converged
-  without the ramp, 18 of 20 with it.
+  ``0`` is the paper's step in ``v``.
 * ``friction`` ["measured"]: the friction columns of ``Y`` use the measured ``q_dot``,
   as eq. (26) writes ``N(q, q_dot)``. ``"reference"`` uses ``q_dot_r`` (Slotine-Li),
   which adds ``-s^T N s`` of damping and turns a wrong friction estimate into a bias
-  instead of a feedback; with the default gains it converged in 17 of 20 layouts
-  (default: 18 of 20), a little faster. Leaving friction out of ``N`` altogether
-  (exact masses, no adaptation) holds the payload at 0.086 m/s instead of 0.2.
+  instead of a feedback.
 * ``bounds`` [(0.1, 10)]: parameter projection, ``Theta_hat`` clipped to ``[0.1, 10] x``
   nominal (with diagonal ``Gamma`` and the true ``Theta`` inside the box, this projection
   keeps ``V_dot <= -s^T K s``); ``None`` is the pure eq. (28).
@@ -78,7 +74,6 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   a robot whose arm is within the margin of its limit or whose motors saturate. There the
   manifold is unreachable (and eq. 27 is not what the motors apply), and eq. (28) would
   integrate ``s`` without bound. A heuristic anti-windup, outside the Lyapunov argument.
-  Without bounds and freeze (pure eq. 28) 9 of 20 layouts converged, with them 18 of 20.
 * ``replan`` ["restart"] and ``replan_threshold_deg`` [10]: what a robot does when the
   target changes under it (a new leg of a schedule). It notices the change in its own
   observation: the target speed moves, or its heading relative to the target departs by
@@ -93,7 +88,7 @@ Additions to the paper's law, each a documented switch (defaults in brackets):
   is kept: the robot and its share of the load have not changed. ``"off"`` keeps the
   roles of t = 0 (the paper, which treats one straight segment). On ``waypoints``
   (60 deg turns) roles fixed at t = 0 left arms on their stops after a turn.
-* ``adapt=False`` or a zero ``gamma``/``Gamma``: fixed parameters (the "fixed-gain"
+* ``adapt=False`` or a zero ``adaptation_rate``/``adaptation_gain``: fixed parameters (the "fixed-gain"
   baseline).
 """
 
@@ -105,7 +100,7 @@ import numpy as np
 
 from baselines.dynamics import RobotParams, make_parameterisation, motor_torques
 from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_choice, check_positive, check_range
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
 
@@ -113,7 +108,9 @@ BACKWARD_MODES = ("stabilised", "literal")
 FRICTION_MODES = ("measured", "reference")
 ROLE_RULES = ("paper", "arm_aware")
 REPLAN_MODES = ("off", "roles", "restart")
-_GAIN_FIELDS = ("K", "Gamma", "gamma", "parameterisation", "initial_factor")
+_GAIN_FIELDS = ("K", "adaptation_gain", "adaptation_rate", "parameterisation", "initial_factor")
+_GAIN_ALIASES = {"Gamma": "adaptation_gain", "gamma": "adaptation_rate"}
+"""The names these ``Gains`` fields had before, still accepted by ``for_env``."""
 
 _I = OBS_INDEX
 
@@ -136,7 +133,7 @@ class AdaptiveController:
         control_dt: control period, s; eq. (28) is integrated at this step.
         gains: a ``Gains`` set (default ``DEFAULT_GAINS``).
         backward: ``"stabilised"`` or ``"literal"`` (module docstring).
-        theta0: initial estimate ``Theta_hat(0)`` (length P); default
+        initial_estimate: ``Theta_hat(0)`` (length P); default
             ``gains.initial_factor * nominal``.
         nominal: the nominal ``RobotParams`` (default: from ``spec``).
         adapt: False freezes ``Theta_hat`` (same as zero adaptation gains).
@@ -150,28 +147,21 @@ class AdaptiveController:
     """
 
     def __init__(self, spec: RobotSpec, control_dt: float, gains: Gains | None = None,
-                 backward: str = "stabilised", theta0=None, nominal: RobotParams | None = None,
+                 backward: str = "stabilised", initial_estimate=None, nominal: RobotParams | None = None,
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
                  ramp_s: float = 3.0, roles: str = "arm_aware", arm_budget_ratio: float = 1.25,
                  arm_budget_margin_deg: float = 10.0, replan: str = "restart",
                  replan_threshold_deg: float = 10.0, adapt_until_s: float | None = None):
-        if backward not in BACKWARD_MODES:
-            raise ValueError(f"backward must be one of {BACKWARD_MODES}, got {backward!r}")
-        if friction not in FRICTION_MODES:
-            raise ValueError(f"friction must be one of {FRICTION_MODES}, got {friction!r}")
-        if roles not in ROLE_RULES:
-            raise ValueError(f"roles must be one of {ROLE_RULES}, got {roles!r}")
-        if replan not in REPLAN_MODES:
-            raise ValueError(f"replan must be one of {REPLAN_MODES}, got {replan!r}")
-        if not (math.isfinite(replan_threshold_deg) and replan_threshold_deg > 0):
-            raise ValueError(f"replan_threshold_deg must be > 0, got {replan_threshold_deg!r}")
-        if not (math.isfinite(control_dt) and control_dt > 0):
-            raise ValueError(f"control_dt must be positive, got {control_dt!r}")
-        if not (math.isfinite(ramp_s) and ramp_s >= 0):
-            raise ValueError(f"ramp_s must be >= 0, got {ramp_s!r}")
-        if adapt_until_s is not None and not (math.isfinite(adapt_until_s) and adapt_until_s >= 0):
-            raise ValueError(f"adapt_until_s must be >= 0 s or None, got {adapt_until_s!r}")
+        check_choice("backward", backward, BACKWARD_MODES)
+        check_choice("friction", friction, FRICTION_MODES)
+        check_choice("roles", roles, ROLE_RULES)
+        check_choice("replan", replan, REPLAN_MODES)
+        check_positive("replan_threshold_deg", replan_threshold_deg)
+        check_positive("control_dt", control_dt)
+        check_range("ramp_s", ramp_s, 0.0, math.inf)
+        if adapt_until_s is not None:
+            check_range("adapt_until_s (s, or None)", adapt_until_s, 0.0, math.inf)
         self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
         self._clock = 0  # control steps since reset, for adapt_until_s
         self.spec = spec
@@ -186,23 +176,24 @@ class AdaptiveController:
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
-        nominal_theta = self.param.nominal()
-        self.theta0 = (np.asarray(theta0, dtype=float) if theta0 is not None
-                       else self.gains.initial_factor * nominal_theta)
-        if self.theta0.shape != (p,):
-            raise ValueError(f"theta0 must have {p} entries ({', '.join(self.param.names)})")
+        nominal_params = self.param.nominal()
+        self.initial_estimate = (np.asarray(initial_estimate, dtype=float) if initial_estimate is not None
+                                 else self.gains.initial_factor * nominal_params)
+        if self.initial_estimate.shape != (p,):
+            raise ConfigError(f"initial_estimate must have {p} entries ({', '.join(self.param.names)})")
         self.K = np.asarray(self.gains.K, dtype=float)
-        if self.gains.Gamma is not None:
-            Gamma = np.broadcast_to(np.asarray(self.gains.Gamma, dtype=float), (p,)).copy()
+        if self.gains.adaptation_gain is not None:
+            gain = np.broadcast_to(np.asarray(self.gains.adaptation_gain, dtype=float), (p,)).copy()
         else:
-            Gamma = np.broadcast_to(np.asarray(self.gains.gamma, dtype=float), (p,)) * nominal_theta**2
-        self.Gamma = Gamma if adapt else np.zeros(p)
+            rate = np.broadcast_to(np.asarray(self.gains.adaptation_rate, dtype=float), (p,))
+            gain = rate * nominal_params**2
+        self.adaptation_gain = gain if adapt else np.zeros(p)
         self.bounds = None
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
             if not 0 <= lo < 1 < hi:
-                raise ValueError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
-            ends = np.stack([lo * nominal_theta, hi * nominal_theta])
+                raise ConfigError(f"bounds must be (lo, hi) with 0 <= lo < 1 < hi, got {bounds!r}")
+            ends = np.stack([lo * nominal_params, hi * nominal_params])
             self.bounds = (ends.min(axis=0), ends.max(axis=0))
         self.freeze_limit = (None if freeze_margin_deg is None
                              else spec.arm_limit - math.radians(freeze_margin_deg))
@@ -211,7 +202,7 @@ class AdaptiveController:
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
-        self._theta_hat: dict[str, np.ndarray] = {}
+        self._estimate: dict[str, np.ndarray] = {}
         self._sigma: dict[str, float] = {}
         self._steps: dict[str, int] = {}
         self._previous: dict[str, np.ndarray] = {}
@@ -225,28 +216,32 @@ class AdaptiveController:
 
         ``gains``: a ``Gains``, or a preset name from ``baselines.gains.GAIN_PRESETS``
         (``"default"``, ``"paper"``, ``"fixed"``). ``kwargs`` are constructor arguments or
-        ``Gains`` fields (``K``, ``gamma``, ``Gamma``, ``parameterisation``,
-        ``initial_factor``) that override ``gains``. The target speed is read from each
+        ``Gains`` fields (``K``, ``adaptation_rate``, ``adaptation_gain``,
+        ``parameterisation``, ``initial_factor``; ``gamma`` and ``Gamma`` are accepted as
+        their former names) that override ``gains``. The target speed is read from each
         observation at run time.
         """
         if isinstance(gains, str):
             if gains not in GAIN_PRESETS:
                 raise ConfigError(f"unknown gain preset {gains!r}; known: {sorted(GAIN_PRESETS)}")
             gains = GAIN_PRESETS[gains]
+        for old, new in _GAIN_ALIASES.items():
+            if old in kwargs:
+                kwargs[new] = kwargs.pop(old)
         changes = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIN_FIELDS}
         gains = gains or DEFAULT_GAINS
         if changes:
-            if "Gamma" in changes and "gamma" not in changes:
-                changes["gamma"] = None
-            if "gamma" in changes and "Gamma" not in changes:
-                changes["Gamma"] = None
+            if "adaptation_gain" in changes and "adaptation_rate" not in changes:
+                changes["adaptation_rate"] = None
+            if "adaptation_rate" in changes and "adaptation_gain" not in changes:
+                changes["adaptation_gain"] = None
             gains = gains.replace(**changes)
         return cls(env.config.robot, env.config.control_dt, gains=gains, **kwargs)
 
     # ------------------------------------------------------------------ Policy
     def reset(self, seed: int | None = None) -> None:
         """Forget every robot's estimate, role and clock (the controller is deterministic)."""
-        self._theta_hat.clear()
+        self._estimate.clear()
         self._sigma.clear()
         self._steps.clear()
         self._previous.clear()
@@ -261,8 +256,8 @@ class AdaptiveController:
             return {}
         obs = np.asarray([observations[a] for a in agents], dtype=float)
         for a, o in zip(agents, obs, strict=True):
-            if a not in self._theta_hat:
-                self._theta_hat[a] = self.theta0.copy()
+            if a not in self._estimate:
+                self._estimate[a] = self.initial_estimate.copy()
                 self._sigma[a] = self._role_sign(o)
                 self._steps[a] = 0
                 self._heading_est[a] = _relative_heading(o)
@@ -272,23 +267,23 @@ class AdaptiveController:
                 if self.replan == "restart":
                     self._steps[a] = 0
             self._previous[a] = o
-        theta_hat = np.stack([self._theta_hat[a] for a in agents])
+        estimate = np.stack([self._estimate[a] for a in agents])
         sigma = np.array([self._sigma[a] for a in agents])
         elapsed = np.array([self._steps[a] * self.dt for a in agents])
-        u, theta_hat, log = self._step(obs, sigma, theta_hat, elapsed)
+        u, estimate, log = self._step(obs, sigma, estimate, elapsed)
         self._clock += 1
         out = {}
         for k, a in enumerate(agents):
-            self._theta_hat[a] = theta_hat[k]
+            self._estimate[a] = estimate[k]
             self._steps[a] += 1
             self.last[a] = {name: value[k] for name, value in log.items()}
             out[a] = u[k].astype(np.float32)
         return out
 
     # ------------------------------------------------------------------ inspection
-    def theta_hat(self, agent: str) -> np.ndarray:
+    def estimate(self, agent: str) -> np.ndarray:
         """The current estimate of ``agent`` (order ``parameter_names``)."""
-        return self._theta_hat[agent].copy()
+        return self._estimate[agent].copy()
 
     def role(self, agent: str) -> str:
         """``"pusher"`` or ``"puller"`` (chosen at the first ``act`` after ``reset``, and again
@@ -382,26 +377,26 @@ class AdaptiveController:
                             axis=1)
         return phi, q_dot, q_dot_r, q_ddot_r
 
-    def _step(self, obs, sigma, theta_hat, elapsed):
+    def _step(self, obs, sigma, estimate, elapsed):
         phi, q_dot, q_dot_r, q_ddot_r = self.references(obs, sigma, elapsed)
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        tau = -self.K * s + np.einsum("nij,nj->ni", Y, theta_hat) + y0
+        tau = -self.K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
         tau_star = motor_torques(tau, self.r, self.b)
         u = np.clip(tau_star / self.limits, -1.0, 1.0)
-        rate = -self.Gamma * np.einsum("nij,ni->nj", Y, s)
+        rate = -self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)
         calibrated = self.adapt_until_s is not None and self._clock * self.dt >= self.adapt_until_s - 1e-9
         frozen = np.full(len(s), calibrated)
         if self.freeze_limit is not None:
             frozen |= np.abs(phi) > self.freeze_limit
         if self.freeze_on_saturation:
             frozen |= np.any(np.abs(tau_star) >= self.limits, axis=1)
-        theta_hat = theta_hat + self.dt * np.where(frozen[:, None], 0.0, rate)
+        estimate = estimate + self.dt * np.where(frozen[:, None], 0.0, rate)
         if self.bounds is not None:
-            theta_hat = np.clip(theta_hat, *self.bounds)
+            estimate = np.clip(estimate, *self.bounds)
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
-        return u, theta_hat, log
+        return u, estimate, log
 
 
 class FixedGainController(AdaptiveController):

@@ -40,7 +40,7 @@ def _hold(env, seed, policy=None):
         sink = max(sink, start[2] - com[2])
         tilt = max(tilt, math.degrees(phys.payload_tilt()))
         grounded += phys.payload_floor_contact()
-        reason = info["robot_0"]["termination_reason"]
+        reason = env.termination_reason
     end = phys.payload_com()
     return dict(sink=sink, tilt=tilt, grounded=grounded, reason=reason,
                 drift=float(np.linalg.norm(end[:2] - start[:2])), time=float(env.data.time))
@@ -174,7 +174,7 @@ def test_full_torque_manoeuvres_at_capacity_do_not_tip(n, layout):
         if k % 50 == 0:  # a new full-torque command every 0.5 s
             action = {a: rng.choice([-1.0, 1.0], 3) for a in env.agents}
         _, _, term, _, info = env.step(action)
-        assert not any(term.values()), info["robot_0"]["termination_reason"]
+        assert not any(term.values()), env.termination_reason
         worst_tilt = max(worst_tilt, _max_tilt_deg(env))
         k += 1
     assert worst_tilt < 15.0, worst_tilt

@@ -50,7 +50,10 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from transport_env.bench import run_bench
 
-    robots = tuple(int(n) for n in args.robots.split(","))
+    try:
+        robots = tuple(int(n) for n in args.robots.split(","))
+    except ValueError:
+        raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
     results = run_bench(robots, control_steps=args.steps)
     if args.json != "-":
         print(f"{'N':>3} {'env steps/s':>12} {'agent steps/s':>14} {'mj_step/s':>10} {'ratio':>6}")
@@ -63,28 +66,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-METRIC_ROWS = (
-    ("converged", "converged", "{}"),
-    ("convergence_time_s", "convergence time [s]", "{:.2f}"),
-    ("speed_error_rel", "speed error (last 25%) [%]", "{:.3%}"),
-    ("heading_error_deg", "direction error (last 25%) [deg]", "{:.3f}"),
-    ("yaw_rate_rms", "payload yaw-rate RMS [rad/s]", "{:.5f}"),
-    ("lateral_drift_m", "lateral drift [m]", "{:.4f}"),
-    ("max_grasp_force_N", "peak grasp force [N]", "{:.2f}"),
-    ("mean_grasp_force_N", "mean grasp force [N]", "{:.2f}"),
-    ("effort", "effort [sum of squared normalised torques]", "{:.4f}"),
-    ("max_abs_arm_deg", "max |arm angle| [deg]", "{:.1f}"),
-    ("payload_grounded_fraction", "payload on the floor [share of steps]", "{:.1%}"),
-    ("failure", "failure", "{}"),
-)
-
-
 def _format_metrics(metrics: dict) -> str:
+    """Every metric but the seed, one line each, labelled and formatted by its ``MetricInfo``."""
+    from transport_env.metrics import METRICS
+
     lines = []
-    for key, label, fmt in METRIC_ROWS:
+    for key, info in METRICS.items():
+        if key == "seed":
+            continue
         value = metrics[key]
-        text = "-" if value is None else fmt.format(value)
-        lines.append(f"  {label:<44} {text}")
+        text = "-" if value is None else info.fmt.format(value)
+        lines.append(f"  {info.title:<44} {text}")
     return "\n".join(lines)
 
 
@@ -121,7 +113,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     result = run_episode(load_policy(args.policy), config, args.seed, record=True,
                          frame_callback=grab if args.video else None)
     traj, metrics = result.trajectory, result.metrics.as_dict()
-    plot_trajectories(traj, out / "trajectories.png",
+    plot_trajectories({args.policy: traj}, out / "trajectories.png",
                       title=f"{args.policy} on {args.scenario} (seed {args.seed})")
     plot_time_series(traj, out / "time_series.png")
     heading = np.degrees(traj.robot_headings[-1])
@@ -156,10 +148,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario)
     seeds = range(args.seed, args.seed + args.episodes)
     results = evaluate(load_policy(args.policy), ((s, scenario.config(s)) for s in seeds))
-    episodes = []
-    for r in results:
-        m = r.metrics.as_dict()
-        episodes.append({k: m[k] for k in EVALUATE_FIELDS})
+    episodes = [r.metrics.as_dict() for r in results]  # every metric (metrics.METRICS)
     _write_json({"summary": summary(results), "episodes": episodes}, args.json)
     return 0
 
@@ -169,11 +158,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     policies = [p for p in args.policies.split(",") if p]
     seeds = list(range(args.seed, args.seed + args.episodes))
-    rows, trajectories = run_comparison(policies, args.suite, seeds, workers=args.workers,
+    rows, trajectories = run_comparison(policies, args.scenario, seeds, workers=args.workers,
                                         progress=not args.no_progress, trajectory_seed=args.seed)
-    command = (f"transport compare --policies {args.policies} --suite {args.suite} "
+    command = (f"transport compare --policies {args.policies} --scenario {args.scenario} "
                f"--episodes {args.episodes} --seed {args.seed} --out {args.out}")
-    write_report(rows, trajectories, args.suite, args.seed, Path(args.out), command)
+    write_report(rows, trajectories, args.scenario, args.seed, Path(args.out), command)
     print(summary_table(rows))
     print(f"wrote {args.out}/results.csv, summary.md, metrics.png, trajectories.png")
     return 0
@@ -183,15 +172,38 @@ def cmd_report(args: argparse.Namespace) -> int:
     from transport_env.report import REPORT_SUITES, parse_suites, run_report, success_table
 
     policies = [p for p in args.policies.split(",") if p]
-    suites = parse_suites(args.suites) if args.suites else REPORT_SUITES
+    suites = parse_suites(args.scenarios) if args.scenarios else REPORT_SUITES
     command = f"transport report --policies {args.policies} --seed {args.seed} --out {args.out}"
-    if args.suites:
-        command += f" --suites {args.suites}"
+    if args.scenarios:
+        command += f" --scenarios {args.scenarios}"
     results = run_report(policies, suites, Path(args.out), seed=args.seed, workers=args.workers,
                          progress=not args.no_progress, command=command)
     print(success_table(results, policies))
     print(f"wrote {args.out}/report.md, success.png and one folder per suite")
     return 0
+
+
+def cmd_soak(args: argparse.Namespace) -> int:
+    from transport_env.soak import merge, run_soak
+
+    if args.merge:
+        data = merge([json.loads(Path(p).read_text()) for p in args.merge])
+    else:
+        command = (f"transport soak --steps {args.steps} --seed {args.seed}"
+                   + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
+
+        def save(partial) -> None:
+            if args.json != "-":
+                _write_json({**partial.as_dict(), "command": command}, args.json)
+
+        result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial,
+                          progress=not args.no_progress, checkpoint=save)
+        result.command = command
+        data = result.as_dict()
+    summary = {k: v for k, v in data.items() if k not in ("worst_stretch_config", "crash_messages")}
+    print(json.dumps(summary, indent=2), file=sys.stderr if args.json == "-" else sys.stdout)
+    _write_json(data, args.json)
+    return 1 if data["crashes"] or data["nan_steps"] or data["endings"].get("unstable") else 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -205,10 +217,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     return run_from_cli(args)
 
 
-EVALUATE_FIELDS = ("seed", "converged", "convergence_time_s", "speed_error_rel", "heading_error_deg",
-                   "yaw_rate_rms", "lateral_drift_m", "max_grasp_force_N", "effort", "failure",
-                   "max_abs_arm_deg", "mean_grasp_force_N", "recovery_time_s", "in_band_fraction",
-                   "arm_at_stop_fraction", "payload_grounded_fraction")
 VIDEO_FPS = 15
 VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""
@@ -217,6 +225,16 @@ VIDEO_SPEEDUP = 5.0
 POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, zero, random; "
                "adaptive:PRESET with PRESET default|paper|fixed|no-adapt, calibrated:SECONDS, ppo:PATH to a "
                "model .zip) or module.path:Class")
+
+
+def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:
+    """The options ``compare`` and ``report`` share."""
+    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
+                   "transport evaluate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=out, help="output folder")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -234,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("scenarios", help="list the named scenarios and suites")
+    p = sub.add_parser("scenarios", help="list the named scenarios")
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("demo", help="the paper's scenario under the adaptive controller, with figures")
@@ -255,26 +273,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
-                   "transport evaluate")
-    p.add_argument("--suite", required=True, help="scenario or suite name, or JSON file")
+    _add_comparison_options(p, out="compare_out")
+    # --suite: the flag's former name, still accepted
+    p.add_argument("--scenario", "--suite", dest="scenario", required=True,
+                   help="scenario name (transport scenarios) or JSON file")
     p.add_argument("--episodes", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="compare_out", help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
-    p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
-                   "transport evaluate")
-    p.add_argument("--suites", help="SUITE:EPISODES,... (default: the report's suites, "
-                   "transport_env.report.REPORT_SUITES)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="report_out", help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_comparison_options(p, out="report_out")
+    # --suites: the flag's former name, still accepted
+    p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: "
+                   "the report's, transport_env.report.REPORT_SUITES)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "
+                       "endings and the worst grasp stretch")
+    p.add_argument("--steps", type=int, default=100_000, help="env steps in all (default 100000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
+    p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
+                   "alike, square waves, arms held at a stop, out-of-range commands")
+    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default); "
+                   "rewritten every 20000 steps with complete: false until the soak ends")
+    p.add_argument("--merge", nargs="+", metavar="JSON", help="instead of soaking, merge the JSON of soaks "
+                   "run side by side (different seeds) into one result")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")

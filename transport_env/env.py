@@ -16,7 +16,8 @@ from transport_env.config import TransportConfig
 from transport_env.errors import ActionError, ConfigError, check_fields
 from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
-from transport_env.physics import TransportPhysics
+from transport_env.physics import Proprioception, TransportPhysics
+from transport_env.rendering import display_available
 
 RANDOM_LAYOUT_TRIES = 100
 """A random layout is redrawn until no two robots touch and the robots can hold the
@@ -80,13 +81,13 @@ class TransportEnv(ParallelEnv):
     Each robot point-grasps the payload's boundary with the tip of its arm: a hinge about
     the vertical through the grasp point, so the payload turns about the grasp in the
     plane only, as the paper's planar point grasp means in 3D (two MuJoCo ``connect``
-    constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor through friction
-    contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
+    constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor
+    through friction contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
     rolling-resistance moment proportional to its contact's normal force, so a carried
     load is felt as drag); four passive frictionless casters keep the core level. The payload
     is a free body held at grasp height by the robots alone: no weld, no applied force. The
-    team must move the payload at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
-    communication and no knowledge of the payload or of N. This is the system of
+    team must move the payload at ``target_speed`` along ``target_heading_deg`` without
+    rotating it, with no communication and no knowledge of the payload or of N. This is the system of
     Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
     Compatible with Holonomic Constraints".
 
@@ -118,18 +119,34 @@ class TransportEnv(ParallelEnv):
     zero torque.
 
     ## Reward (shared team reward, the same for every agent)
-    ``reward = speed + direction + yaw_rate + effort + action_rate + arm_limit``; the terms are
-    returned in ``infos[agent]["reward_terms"]`` and their weights live in
-    ``TransportConfig.reward`` (see ``task.reward_terms`` for the formulas):
-    speed and direction tracking of the payload CoM velocity (Gaussian kernels in the
-    along-track and cross-track velocity error, each at most its weight; the direction
-    term is weighted by progress along the target, so standing still earns nothing; with
-    ``progress_saturation`` below 1 that weight is flat near v_des, see ``RewardWeights``), a payload
-    yaw-rate penalty, an effort penalty, a penalty on the step-to-step change of the
-    actions (weight 0 by default), and a penalty on arms near their limit.
+    With u the target direction, v the payload CoM velocity, a the actions and
+    sigma = ``speed_scale`` * max(v_des, 0.05) (the formulas are ``task.reward_terms``):
+
+    ```
+    reward      = speed + direction + yaw_rate + effort + action_rate + arm_limit
+    speed       =  w_speed       * exp(-((v.u - v_des)/sigma)^2)
+    direction   =  w_direction   * exp(-((v x u)/sigma)^2) * clip(v.u / (p v_des), 0, 1)
+    yaw_rate    = -w_yaw_rate    * omega_z^2
+    effort      = -w_effort      * mean(a^2)
+    action_rate = -w_action_rate * mean((a - a_prev)^2)    (0 on an episode's first step)
+    arm_limit   = -w_arm_limit   * mean(clip((|phi|/phi_max - m)/(1 - m), 0, 1)^2)
+    ```
+
+    The terms are returned in ``infos[agent]["reward_<term>"]`` (``task.info_reward_terms(info)``
+    gathers them into a dict) and sum exactly to the reward. Their weights are
+    ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1, 0.05, 0, 0.5; ``speed_scale``
+    0.25, margin m = 0.8, ``progress_saturation`` p = 0.5; v0's default was p = 1).
+    The direction term is weighted by progress along u, so a payload at rest earns neither
+    tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
+    (running slow by a fraction e loses e, running fast only the speed kernel's
+    (e v_des/sigma)^2); p = 0.5 makes it symmetric near v_des. The action-rate term
+    (off by default) prices torque chatter, which the other terms leave free.
 
     ## Episode end
-    Termination (``infos[agent]["termination_reason"]``): ``"tip_over"`` (a core
+    Termination (``infos[agent]["termination_code"]``, an int: 0 while running or when
+    truncated, else ``TERMINATION_CODES[reason]``; ``env.termination_reason`` holds the
+    name of the last step's reason, and ``task.termination_name(code)`` turns a code back into
+    it): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
     ``payload_drop_m`` below its start height), ``"payload_grounded"`` (the payload
     touches the floor: any MuJoCo contact between the payload's geom and the floor;
@@ -138,7 +155,8 @@ class TransportEnv(ParallelEnv):
     ``"unstable"`` (non-finite state,
     MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
     ``unstable`` ending the last finite observation is returned: no NaN is ever
-    observed. Truncation: after ``duration_s`` of simulated time. Either way every
+    observed. Truncation: after ``duration_s`` of simulated time, or after ``max_cycles``
+    control steps when that is given (it then wins over ``duration_s``). Either way every
     agent finishes at once.
 
     ## Layouts
@@ -160,10 +178,81 @@ class TransportEnv(ParallelEnv):
     and the disk radius to the paper's 0.5 m, grown from N = 9 on to keep the paper's
     0.39 m of rim per robot (2 m at N = 32).
 
+    ## Infos
+    Each agent gets its own dict (writing into one leaves the others unchanged), and every
+    value in it is a plain number, so tensor libraries (TorchRL) and vector wrappers
+    (SuperSuit) read it without glue: ``reward_<term>`` (float) for each name in
+    ``task.REWARD_TERMS`` and ``termination_code`` (int). ``reset`` returns the same keys,
+    all zero.
+
     ## Arguments
-    ``TransportEnv(config=None, render_mode=None, **fields)``: ``fields`` are
-    ``TransportConfig`` fields; given with ``config`` they override it.
+    ``TransportEnv(config=None, render_mode=None, max_cycles=None, **fields)``: ``fields``
+    are ``TransportConfig`` fields; given with ``config`` they override it. ``max_cycles``
+    is PettingZoo's name for the episode length in control steps; when given it sets
+    ``duration_s = max_cycles * control_dt`` and so wins over any ``duration_s``.
     ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
+    ``render_mode="human"`` makes ``render()`` open (on its first call) and refresh a MuJoCo
+    viewer window, held to real time, and return None; without a display (no ``DISPLAY`` or
+    ``WAYLAND_DISPLAY``) that first ``render()`` raises ``RuntimeError`` saying so, and
+    ``metadata["render_modes"]`` lists ``"human"`` only where a display exists.
+    Angles are in degrees at this edge and in radians inside.
+
+    | field | default | meaning |
+    |---|---|---|
+    | ``n_robots`` | 8 | N, 2-32 |
+    | ``payload_shape`` | ``"disk"`` | ``"disk"``, ``"rectangle"`` or ``"polygon"`` |
+    | ``payload_size`` | 0.5 to N = 8, then N x 0.0625 | disk radius; ``[l, w]``; or ``[[x, y], ...]`` (m) |
+    | ``payload_mass`` | min(1, 0.75 x 0.4 x N) | kg, at most 0.4 kg x N (the carrying capacity) |
+    | ``payload_inertia`` | 0.33 | yaw inertia about the CoM, kg m^2 (independent of the shape) |
+    | ``payload_com_offset`` | [0, 0] | CoM from the shape's origin, m (unknown to the controller) |
+    | ``target_speed`` | 0.2 | m/s, 0-0.5 |
+    | ``target_heading_deg`` | 30 | direction of transport, deg |
+    | ``layout`` | ``"random"`` | ``"even"``, ``"random"`` (seeded by ``reset``), ``"explicit"`` |
+    | ``placements`` | none | ``"explicit"``: ``grasp_point``, ``arm_angle_deg``, ``heading_deg`` per robot|
+    | ``duration_s`` | 30 | episode length, s |
+    | ``control_dt`` | 0.01 | control period, s (<= 0.01; a multiple of ``physics_dt``) |
+    | ``physics_dt`` | 0.002 | MuJoCo step, s (implicitfast, elliptic cones) |
+    | ``obs_noise`` | 0 | sensor-noise scale |
+    | ``schedule`` | none | legs of ``start_s``, ``target_speed``, ``target_heading_deg`` (first: the start) |
+    | ``motor_failures`` | [] | ``[{"robot": i, "time_s": t}]``: robot i's motors go limp at t |
+    | ``mass_change`` | none | ``{"time_s": t, "factor": k}``: payload mass and inertia x k at t |
+    | ``grasp_enabled`` | true | false leaves the robots free (kinematics tests) |
+    | ``tip_angle_deg``, ``payload_drop_m`` | 30, 0.05 | termination thresholds |
+    | ``end_on_payload_grounded`` | true | a payload touching the floor ends the episode |
+    | ``robot`` | ``RobotSpec()`` | the robot design (below) |
+    | ``reward`` | ``RewardWeights()`` | reward weights |
+
+    Every value is validated; a bad one raises ``ConfigError`` naming the field and the
+    allowed range. ``TransportConfig.from_json(path)`` loads a JSON object of these
+    fields; an unknown key is an error.
+
+    Layouts: ``even`` spreads the grasp points evenly (by arc length) around the
+    boundary, each arm along the inward normal, phi = 0. ``random`` jitters them by up
+    to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
+    phi uniformly in +-60 deg; the heading follows. In every layout the core is placed at
+    grasp point - arm vector, so the holonomic constraint holds exactly at reset, and a
+    layout whose robots touch or cannot hold the payload statically (see Layouts above) is
+    redrawn (``random``) or refused (``even``, ``explicit``).
+
+    ## The robot (``RobotSpec``, SI)
+    | quantity | value | quantity | value |
+    |---|---|---|---|
+    | wheel radius r | 0.03 m | half track (centre to wheel) | 0.075 m |
+    | core mass | 1.0 kg | wheel mass | 0.04 kg each |
+    | arm length l (pivot to grasp) | 0.10 m | arm mass (uniform rod) | 0.06 kg |
+    | chassis | 0.16 x 0.12 x 0.04 m | casters | 4, at (+-0.07, +-0.05) m |
+    | grasp height | 0.08 m | arm range | +-81 deg (0.9 x 90 deg) |
+    | wheel / arm torque limit | 0.04 / 0.15 N m | wheel / arm viscous friction | 0.002 / 0.01 N m s/rad |
+    | tyre friction | 1.0 | payload capacity | 0.4 kg per robot |
+    | wheel rolling resistance C_rr | 0 (off) | | |
+
+    The arm's joint stop is compiled ``scene.ARM_STOP_COMPLIANCE`` (0.57 deg) inside
+    +-81 deg, because MuJoCo's soft stops let a pressed arm go a little past its range.
+    With ``wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
+    ``C_rr r F_n`` against its rolling, with ``F_n`` its contact normal force, faded out
+    below a 5 mm/s rim speed; no controller model includes it. The robots hold the
+    payload's weight on their arm tips (no gravity compensation); the config refuses a
+    payload above 0.4 kg x N.
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the
@@ -178,7 +267,7 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version History
-    * v1: the payload is really carried at every N. Each grasp is a vertical hinge (two
+    * v1 (physics): the payload is really carried at every N. Each grasp is a vertical hinge (two
       stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
       which two robots let the payload swing about the line through their grasps and rest
       on the floor (``robust`` seed 3: floor contact on 100% of steps). Contacts are
@@ -189,26 +278,40 @@ class TransportEnv(ParallelEnv):
       Defaults work for every N (v0's 1 kg default was above two robots' capacity). The
       reward's ``progress_saturation`` defaults to 0.5, symmetric about v_des (v0's 1.0
       rewarded running fast). PPO models trained on v0 are not retrained.
+    * v1 (infos and clients): each agent gets its own info dict, and every value is a number,
+      so that SuperSuit, TorchRL and BenchMARL read them unchanged. v0 shared one dict between
+      all agents (a wrapper writing ``terminal_observation`` into one wrote it into all) and
+      held a nested ``reward_terms`` dict and a ``None``/string ``termination_reason``; v1
+      has flat ``reward_<term>`` keys and an int ``termination_code`` (names in
+      ``TERMINATION_REASONS``/``TERMINATION_CODES``; the string is ``env.termination_reason``).
+      Also new: ``max_cycles``, ``render_mode="human"``, and registration as ``transport_v1``
+      in PettingZoo's registry (``pettingzoo.make("parallel", "transport_v1")``).
     * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
       reward term and ``RewardWeights.progress_saturation`` were added within v0; their
       defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
-    metadata = {"name": "transport_v1", "render_modes": ["rgb_array"], "render_fps": 100,
+    metadata = {"name": "transport_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
-                 **fields: Any):
+                 max_cycles: int | None = None, **fields: Any):
         if config is None:
             check_fields("config", fields, TransportConfig)
             config = TransportConfig(**fields)
         elif fields:
             config = config.replace(**fields)
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if max_cycles is not None:
+            config = config.replace(duration_s=_max_cycles_duration(max_cycles, config.control_dt))
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ConfigError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
         self.config = config
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": round(1.0 / config.control_dt)}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": round(1.0 / config.control_dt),
+            "render_modes": ["human", "rgb_array"] if display_available() else ["rgb_array"],
+        }
         self.physics = TransportPhysics(config)
         self.possible_agents = [f"robot_{i}" for i in range(config.n_robots)]
         self.agents: list[str] = []
@@ -225,7 +328,7 @@ class TransportEnv(ParallelEnv):
         # Derived constants of the hot path, computed once.
         self._frame_skip = config.frame_skip
         self._max_steps = config.max_steps
-        self._target_speed, self._gamma = config.target_at(0.0)
+        self._target_speed, self._target_heading = config.target_at(0.0)
         self._events = bool(config.motor_failures or config.mass_change)
         if config.mass_change is not None:
             body = self.physics.payload_body
@@ -236,6 +339,7 @@ class TransportEnv(ParallelEnv):
         self._end_on_ground = config.grasp_enabled and config.end_on_payload_grounded
         self._arm_limit = config.robot.arm_limit
         self._renderer = None
+        self._termination_reason: str | None = None
         self._step_count = 0
         self._last_obs: np.ndarray | None = None
         self._last_act: np.ndarray | None = None  # for the action-rate reward term
@@ -261,16 +365,18 @@ class TransportEnv(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self._place_robots()
-        self._target_speed, self._gamma = self.config.target_at(0.0)
+        self._target_speed, self._target_heading = self.config.target_at(0.0)
         if self.config.mass_change is not None:  # undo a change made last episode
             self._set_payload_mass_factor(1.0)
         self.agents = list(self.possible_agents)
         self._step_count = 0
         self._last_act = None
         self._bad_acc = self.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+        self._termination_reason = None
         obs = self._observe()
-        info = {"reward_terms": dict.fromkeys(task.REWARD_TERMS, 0.0), "termination_reason": None}
-        return self._per_agent(obs), {a: info for a in self.agents}
+        info = task.step_info(dict.fromkeys(task.REWARD_TERMS, 0.0), None)
+        # A dict per agent: wrappers write into them (SuperSuit's terminal_observation).
+        return self._per_agent(obs), {a: dict(info) for a in self.agents}
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -283,7 +389,7 @@ class TransportEnv(ParallelEnv):
         phys.step(self._frame_skip)
         self._step_count += 1
         if self.config.schedule is not None:
-            self._target_speed, self._gamma = self.config.target_at(phys.data.time)
+            self._target_speed, self._target_heading = self.config.target_at(phys.data.time)
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
@@ -292,7 +398,7 @@ class TransportEnv(ParallelEnv):
             finite,
             max_abs_velocity=float(np.abs(phys.data.qvel).max()) if finite else math.inf,
             new_bad_acc_warnings=bad_acc - self._bad_acc,
-            min_uprightness=float(proprio[5].min()) if finite else -1.0,
+            min_uprightness=float(proprio.uprightness.min()) if finite else -1.0,
             payload_height_drop=phys.payload_drop() if finite else 0.0,
             tip_cos=self._tip_cos,
             payload_drop_limit=self._drop_limit,
@@ -304,19 +410,20 @@ class TransportEnv(ParallelEnv):
             terms = dict.fromkeys(task.REWARD_TERMS, 0.0)
         else:
             obs = self._observe(proprio)
-            terms = self._reward_terms(act, proprio[3])
+            terms = self._reward_terms(act, proprio.arm_angle)
         self._last_act = act
         reward = task.sum_terms(terms)
         terminated = reason is not None
         truncated = not terminated and self._step_count >= self._max_steps
-        info = {"reward_terms": terms, "termination_reason": reason}
+        self._termination_reason = reason
+        info = task.step_info(terms, reason)
         agents = self.agents
         result = (
             self._per_agent(obs),
             dict.fromkeys(agents, reward),
             dict.fromkeys(agents, terminated),
             dict.fromkeys(agents, truncated),
-            {a: info for a in agents},
+            {a: dict(info) for a in agents},  # one dict per agent, never shared
         )
         if terminated or truncated:
             self.agents = []
@@ -329,9 +436,12 @@ class TransportEnv(ParallelEnv):
         if self.render_mode is None:
             return None
         if self._renderer is None:
-            from transport_env.rendering import FrameRenderer
+            from transport_env.rendering import FrameRenderer, HumanViewer
 
-            self._renderer = FrameRenderer(self.model)
+            if self.render_mode == "human":
+                self._renderer = HumanViewer(self.model, self.data)
+            else:
+                self._renderer = FrameRenderer(self.model)
         return self._renderer.render(self.data)
 
     def close(self) -> None:
@@ -368,9 +478,16 @@ class TransportEnv(ParallelEnv):
         )
 
     @property
+    def termination_reason(self) -> str | None:
+        """Name of the reason the last step terminated the episode (None: it did not).
+
+        The infos carry it as the number ``termination_code``; this is the readable form."""
+        return self._termination_reason
+
+    @property
     def target_heading(self) -> float:
-        """gamma, rad: the direction every robot is told to transport along, now."""
-        return self._gamma
+        """The direction every robot is told to transport along, now, rad (the paper's gamma)."""
+        return self._target_heading
 
     @property
     def target_speed(self) -> float:
@@ -422,14 +539,14 @@ class TransportEnv(ParallelEnv):
         # All agents live and finish together, so agents == possible_agents here.
         return dict(zip(self.agents, obs, strict=True))
 
-    def _observe(self, proprio: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
-        heading, yaw_rate, speed, arm, arm_rate, _ = proprio or self.physics.proprioception()
+    def _observe(self, proprio: Proprioception | None = None) -> np.ndarray:
+        own = proprio if proprio is not None else self.physics.proprioception()
         obs = build_observations(
-            heading_rel=heading - self.target_heading,
-            yaw_rate=yaw_rate,
-            forward_speed=speed,
-            arm_angle=arm,
-            arm_rate=arm_rate,
+            heading_rel=own.heading - self.target_heading,
+            yaw_rate=own.yaw_rate,
+            forward_speed=own.forward_speed,
+            arm_angle=own.arm_angle,
+            arm_rate=own.arm_rate,
             target_speed=self.target_speed,
             space=self._obs_space,
             noise_scale=self.config.obs_noise,
@@ -445,7 +562,7 @@ class TransportEnv(ParallelEnv):
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
         return task.reward_terms(
-            motion, self._target_speed, self._gamma, act, arm_angles,
+            motion, self._target_speed, self._target_heading, act, arm_angles,
             self._arm_limit, self.config.reward, previous_actions=self._last_act,
         )
 
@@ -457,7 +574,7 @@ class TransportEnv(ParallelEnv):
             # Fast path: every agent, in order (what training loops send).
             try:
                 act = np.array(list(actions.values()), dtype=float)
-            except ValueError:
+            except (TypeError, ValueError):  # the slow path below names the agent
                 act = None
             if act is not None and act.shape == (len(actions), n_fields) and math.isfinite(act.sum()):
                 np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)
@@ -482,6 +599,13 @@ class TransportEnv(ParallelEnv):
             act[i] = arr
         np.clip(act, -1.0, 1.0, out=act)
         return act
+
+
+def _max_cycles_duration(max_cycles: Any, control_dt: float) -> float:
+    """``duration_s`` for an episode of ``max_cycles`` control steps."""
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or max_cycles < 1:
+        raise ConfigError(f"max_cycles must be a whole number of control steps >= 1, got {max_cycles!r}")
+    return int(max_cycles) * control_dt
 
 
 def raise_overlap(config: TransportConfig, contacts: list[tuple[int, int]]) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.metrics import EpisodeMetrics, Trajectory, episode_metrics
+from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory, episode_metrics
 from transport_env.policy import Policy
 
 PolicyFactory = Callable[[TransportEnv], Policy]
@@ -52,20 +52,20 @@ def run_episode(
     while env.agents:
         actions = policy.act(obs)
         obs, _, term, _, info = env.step(actions)
-        reason = info[env.possible_agents[0]]["termination_reason"]
+        reason = env.termination_reason
         steps += 1
         # Counted before the break: the step that ends the episode may be the contact.
         grounded += env.physics.payload_floor_contact()
         if reason is not None:
             break
         gs = env.global_state()
-        _, _, speed, arm, _, _ = env.physics.proprioception()
+        own = env.physics.proprioception()
         for key, value in (
             ("time", gs.time_s), ("payload_position", gs.payload_position),
             ("payload_velocity", gs.payload_velocity), ("payload_yaw", gs.payload_yaw),
             ("payload_yaw_rate", gs.payload_yaw_rate), ("robot_positions", gs.robot_positions),
-            ("robot_headings", gs.robot_headings), ("forward_speeds", speed.copy()),
-            ("arm_angles", arm.copy()), ("grasp_forces", gs.grasp_forces),
+            ("robot_headings", gs.robot_headings), ("forward_speeds", own.forward_speed.copy()),
+            ("arm_angles", own.arm_angle.copy()), ("grasp_forces", gs.grasp_forces),
             ("actions", np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents])),
             ("target_speeds", env.target_speed), ("target_headings", env.target_heading),
         ):
@@ -125,9 +125,9 @@ def summary(results: list[EpisodeResult]) -> dict:
         return out
     metrics = [r.metrics for r in results]
     out["success_rate"] = float(np.mean([m.converged for m in metrics]))
-    for key in ("in_band_fraction", "speed_error_rel", "heading_error_deg", "yaw_rate_rms", "lateral_drift_m",
-                "effort", "payload_grounded_fraction"):
-        out[key] = float(np.mean([getattr(m, key) for m in metrics]))
+    for key, info in METRICS.items():
+        if info.mean_in_summary:
+            out[key] = float(np.mean([getattr(m, key) for m in metrics]))
     for failure in sorted({m.failure for m in metrics if m.failure is not None}):
         out[f"failure_{failure}"] = float(np.mean([m.failure == failure for m in metrics]))
     return out

@@ -15,7 +15,9 @@ through entry points keeps ``transport_env`` free of imports of ``baselines`` an
 from __future__ import annotations
 
 import importlib
+import inspect
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from transport_env.errors import ConfigError
 from transport_env.evaluation import PolicyFactory
@@ -31,6 +33,17 @@ def registered_policies() -> dict[str, object]:
 
 
 def _factory(target, arg: str | None) -> PolicyFactory:
+    if not isinstance(target, type):
+        raise ConfigError(f"policy {target!r} is not a class; module.path:Class must name a Policy class")
+    if not hasattr(target, "for_env"):
+        try:  # Class() is all a policy without for_env gets: check it can be called so
+            inspect.signature(target).bind()
+        except TypeError as exc:
+            raise ConfigError(f"policy class {target.__name__} cannot be built without arguments: "
+                              f"{exc}") from None
+        except ValueError:  # no signature to read (some builtins): let the call decide
+            pass
+
     def make(env) -> Policy:
         if hasattr(target, "for_env"):
             policy = target.for_env(env) if arg is None else target.for_env(env, arg)
@@ -61,7 +74,20 @@ def load_policy(spec: str) -> PolicyFactory:
         try:
             module = importlib.import_module(name)
             target = getattr(module, arg)
-        except (ImportError, AttributeError) as exc:
-            raise ConfigError(f"cannot import policy {spec!r}: {exc}") from exc
+        except (ImportError, AttributeError, ValueError, TypeError) as exc:  # ValueError, TypeError:
+            raise ConfigError(f"cannot import policy {spec!r}: {exc}") from exc  # "" or ".relative"
         return _factory(target, None)
     raise ConfigError(f"unknown policy {spec!r}; known: {sorted(known)}, or module.path:Class")
+
+
+V0_MODELS = ("ppo_r1", "ppo_r2", "ppo_r3", "ppo_r4", "ppo_r5", "ppo_r6")
+"""PPO models trained on ``transport_v0`` (``agents/models``); until they are retrained on
+v1 every table and plot labels their rows ``(v0 model)``: they were trained on v0's ball
+grasp and reward and are evaluated here on v1."""
+
+
+def policy_label(spec: str) -> str:
+    """How tables and plots name the policy ``spec``: the spec, marked if it is a v0 model."""
+    if spec.startswith("ppo:") and Path(spec[4:]).stem in V0_MODELS:
+        return f"{spec} (v0 model)"
+    return spec

@@ -16,6 +16,7 @@ import numpy as np
 
 from transport_env.compare import EpisodeRow, policy_label, run_comparison, summary_table, write_report
 from transport_env.errors import ConfigError
+from transport_env.plots import plot_success
 from transport_env.scenarios import get_scenario
 
 
@@ -50,17 +51,17 @@ def parse_suites(text: str) -> tuple[ReportSuite, ...]:
     for item in (part.strip() for part in text.split(",")):
         name, sep, count = item.rpartition(":")
         if not sep or not name:
-            raise ConfigError(f"--suites entries are SUITE:EPISODES, got {item!r}")
+            raise ConfigError(f"--scenarios entries are SCENARIO:EPISODES, got {item!r}")
         try:
             episodes = int(count)
         except ValueError:
-            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1") from None
+            raise ConfigError(f"--scenarios {item!r}: episodes must be an integer >= 1") from None
         if episodes < 1:
-            raise ConfigError(f"--suites {item!r}: episodes must be an integer >= 1")
+            raise ConfigError(f"--scenarios {item!r}: episodes must be an integer >= 1")
         get_scenario(name)
         suite = ReportSuite(name, episodes)
         if any(other.folder == suite.folder for other in suites):
-            raise ConfigError(f"--suites: {name!r} would write the folder {suite.folder!r} a second "
+            raise ConfigError(f"--scenarios: {name!r} would write the folder {suite.folder!r} a second "
                               "time; give each suite once")
         suites.append(suite)
     return tuple(suites)
@@ -73,7 +74,7 @@ def run_report(policies: list[str], suites: tuple[ReportSuite, ...], out: Path, 
         seeds = list(range(seed, seed + item.episodes))
         rows, trajectories = run_comparison(policies, item.suite, seeds, workers=workers,
                                             progress=progress, trajectory_seed=seed)
-        suite_command = (f"transport compare --policies {','.join(policies)} --suite {item.suite} "
+        suite_command = (f"transport compare --policies {','.join(policies)} --scenario {item.suite} "
                          f"--episodes {item.episodes} --seed {seed} --out {out / item.folder}")
         write_report(rows, trajectories, item.suite, seed, out / item.folder, suite_command)
         results[item.suite] = rows
@@ -122,29 +123,6 @@ def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], ou
         parts.append(f"## {suite}\n\n{get_scenario(suite).description}\n")
         parts.append(summary_table(rows))
     (out / "report.md").write_text("\n".join(parts))
-    plot_success(results, policies, out / "success.png")
-
-
-def plot_success(results: dict[str, list[EpisodeRow]], policies: list[str], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    suites = list(results)
-    width = 0.8 / max(len(policies), 1)
-    x = np.arange(len(suites))
-    fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
-    for k, p in enumerate(policies):
-        rates = [k / n for k, n in (converged(results[suite], p) for suite in suites)]
-        ax.bar(x + (k - (len(policies) - 1) / 2) * width, rates, width, label=policy_label(p))
-    ax.set_xticks(x, suites, rotation=30, ha="right")
-    ax.set_ylabel("episodes converged")
-    ax.set_ylim(0, 1.3)  # headroom for the legend above the bars
-    ax.set_yticks(np.linspace(0, 1, 6))
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper center", ncol=min(len(policies), 3))
-    ax.set_title("Success rate by suite (same seeds for every policy)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    rates = {suite: {p: k / n for p in policies for k, n in [converged(rows, p)]}
+             for suite, rows in results.items()}
+    plot_success(rates, policies, out / "success.png")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,18 @@ TIP_OVER = "tip_over"
 PAYLOAD_DROP = "payload_drop"
 PAYLOAD_GROUNDED = "payload_grounded"
 UNSTABLE = "unstable"
-TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, PAYLOAD_GROUNDED, UNSTABLE)
+TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE, PAYLOAD_GROUNDED)
+
+# The per-agent infos hold numbers only (tensor libraries and vector wrappers stack them),
+# so the reason travels as a code: 0 while running or truncated, else 1 + its index here.
+# New reasons go at the end, so that a published code keeps its meaning.
+TERMINATION_CODES: dict[str | None, int] = {None: 0} | {
+    name: i + 1 for i, name in enumerate(TERMINATION_REASONS)
+}
+"""``infos[agent]["termination_code"]`` of each reason; None (not terminated) is 0."""
+
+REWARD_INFO_PREFIX = "reward_"
+"""Each reward term ``t`` is ``infos[agent]["reward_" + t]``."""
 
 UNSTABLE_SPEED = 50.0
 """m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion."""
@@ -121,3 +133,26 @@ def termination_reason(
     if payload_grounded:
         return PAYLOAD_GROUNDED
     return None
+
+
+def termination_name(code: int) -> str | None:
+    """The reason named by a ``termination_code`` (0 gives None)."""
+    code = int(code)
+    if code == 0:
+        return None
+    if not 1 <= code <= len(TERMINATION_REASONS):
+        raise ValueError(f"termination_code must be in [0, {len(TERMINATION_REASONS)}], got {code}")
+    return TERMINATION_REASONS[code - 1]
+
+
+def step_info(terms: dict[str, float], reason: str | None) -> dict[str, float | int]:
+    """One agent's info dict: flat numbers only (``reward_<term>``, ``termination_code``)."""
+    # float(): a term may come as a NumPy scalar or 0-d array; the infos hold Python numbers.
+    info: dict[str, float | int] = {REWARD_INFO_PREFIX + name: float(terms[name]) for name in REWARD_TERMS}
+    info["termination_code"] = TERMINATION_CODES[reason]
+    return info
+
+
+def info_reward_terms(info: dict[str, Any]) -> dict[str, float]:
+    """The named reward terms of one agent's info dict, in ``REWARD_TERMS`` order."""
+    return {name: float(info[REWARD_INFO_PREFIX + name]) for name in REWARD_TERMS}
