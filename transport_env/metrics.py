@@ -164,14 +164,14 @@ class EpisodeMetrics:
     max_abs_arm_deg: float = metric(label="max |arm angle|", unit="deg", fmt="{:.1f}")
     failure: str | None = metric(label="failure")
     recovery_time_s: float | None = metric(
-        None, label="recovery time", unit="s", fmt="{:.2f}", column=8, short="recovery", column_fmt="{:.1f}",
+        None, label="recovery time", unit="s", fmt="{:.2f}", column=9, short="recovery", column_fmt="{:.1f}",
         count_column="recovered")
     in_band_fraction: float = metric(
         math.nan, label="in band (last 25%)", fmt="{:.1%}", column=2, short="in band", column_fmt="{:.0%}",
         mean_in_summary=True)
     arm_at_stop_fraction: float = metric(math.nan, label="arms on their stops (last 25%)", fmt="{:.1%}")
     payload_grounded_fraction: float = metric(
-        0.0, label="payload on the floor", fmt="{:.1%}", column=9, column_fmt="{:.1%}",
+        0.0, label="payload on the floor", fmt="{:.1%}", column=8, column_fmt="{:.1%}",
         short="grounded (episodes, mean share of steps)", column_stat="nonzero_mean",
         mean_in_summary=True)
 
