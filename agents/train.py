@@ -229,6 +229,8 @@ class TrainConfig:
             return cls.from_dict(json.loads(Path(path).read_text()))
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+        except OSError as exc:  # found by tests/test_fuzz.py: `train --config 0`
+            raise ConfigError(f"--config {path}: cannot read the file ({exc.strerror})") from exc
 
 
 @dataclass(frozen=True)

@@ -109,7 +109,9 @@ def arm_inertia(spec: RobotSpec) -> tuple[float, float, float]:
     """Diagonal inertia of the arm (a thin uniform rod along local x) about its CoM."""
     m, length = spec.arm_mass, spec.arm_length
     transverse = m * length * length / 12
-    return (1e-7, transverse, transverse)
+    # The axial value only keeps the diagonal positive; capped by the transverse one so that
+    # a very short arm still satisfies MuJoCo's triangle inequality (found by test_fuzz.py).
+    return (min(1e-7, transverse), transverse, transverse)
 
 
 def core_inertia(spec: RobotSpec) -> tuple[float, float, float]:
