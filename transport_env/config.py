@@ -135,6 +135,15 @@ class RewardWeights:
     progress_saturation: float = field(default=0.5, metadata=valid(check_range, 0.05, 1.0))
 
 
+
+def _check_body(name: str, value: object, floor: float) -> float:
+    """A positive mass or inertia, and at least ``floor``: far below any payload here, but
+    above what MuJoCo compiles (it refuses bodies lighter than mjMINVAL, 1e-15)."""
+    v = check_positive(name, value)
+    if v < floor:
+        raise ConfigError(f"{name} must be > 0 and at least {floor:g}, got {value!r}")
+    return v
+
 @dataclass(frozen=True)
 class TransportConfig:
     """Everything that defines a transport task. Validated on construction.
@@ -181,7 +190,7 @@ class TransportConfig:
     payload_shape: str = field(default="disk", metadata=valid(check_choice, PAYLOAD_SHAPES))
     payload_size: Any = None  # None: transport_env.defaults.default_payload_radius (a disk)
     payload_mass: float | None = None  # None: transport_env.defaults.default_payload_mass
-    payload_inertia: float = field(default=0.33, metadata=valid(check_positive))
+    payload_inertia: float = field(default=0.33, metadata=valid(_check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
     target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
     target_heading_deg: float = field(default=30.0, metadata=_FINITE)
@@ -211,7 +220,7 @@ class TransportConfig:
         object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, self.payload_size))
         if self.payload_mass is None:
             object.__setattr__(self, "payload_mass", default_payload_mass(self.n_robots, self.robot))
-        check_positive("payload_mass", self.payload_mass)
+        _check_body("payload_mass", self.payload_mass, 1e-6)
         capacity = self.payload_capacity
         if self.payload_mass > capacity + 1e-12:
             raise ConfigError(f"payload_mass must be in (0, {capacity:g}] kg for n_robots={self.n_robots} "
