@@ -96,7 +96,9 @@ def test_a_terminated_episode_sets_all_in_terminateds_only():
     env.reset(seed=0)
     phys = env.env.physics
     qadr = phys.root_qpos[1]
-    env.env.data.qpos[qadr + 3: qadr + 7] = [np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]  # tip robot 1
+    # As tests/test_robustness.py: let go of robot 1, lift it clear and lay it on its side.
+    env.env.data.eq_active[phys.grasp_eq[1]] = 0
+    env.env.data.qpos[qadr + 2: qadr + 7] = [0.1, np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0]
     obs, rew, term, trunc, infos = env.step({a: np.zeros(3) for a in env.agents})
     agents = ["robot_0", "robot_1", "robot_2"]
     assert term == {**dict.fromkeys(agents, True), "__all__": True}
