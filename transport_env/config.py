@@ -335,8 +335,8 @@ class TransportConfig:
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc.msg} at line {exc.lineno} "
                               f"column {exc.colno}") from exc
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{path}: cannot read the scenario file: {exc}") from exc
+        except (OSError, ValueError) as exc:  # ValueError: undecodable bytes, a NUL in the path
+            raise ConfigError(f"{path!r}: cannot read the scenario file: {exc}") from exc
         return cls.from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:
