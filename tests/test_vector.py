@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from transport_env import task
+from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ActionError, ConfigError
 from transport_env.scenarios import get_scenario, paper_config
@@ -118,3 +119,59 @@ def test_bad_actions_and_unsupported_configs_are_refused():
         group.step(bad)
     with pytest.raises(ConfigError, match="wheel_rolling_resistance"):
         TransportBatch("mass-change", 8, 1, nthread=1).reset(seed=0)
+
+
+def _release_all_but(env: TransportEnv, keep: int) -> np.ndarray:
+    """The grasp equalities of every robot but ``keep``, switched off in ``env``'s data."""
+    phys = env.physics
+    ids = phys.grasp_eq[[i for i in range(phys.n) if i != keep]].ravel()
+    env.data.eq_active[ids] = 0
+    return ids
+
+
+@pytest.mark.parametrize("end", [True, False])
+def test_vector_matches_serial_when_grasps_are_released_and_the_payload_is_grounded(end):
+    """Copy 0 keeps only its -x-most grasp, copy 1 only its +x-most, copy 2 all of them
+    (``eq_active``, a state field of the batch's rows, set in both envs): the released
+    copies end ``payload_grounded`` at the same step in both envs (or, with
+    ``end_on_payload_grounded=False``, neither ends), with the same rewards, codes and
+    trajectory, and the held copy never touches."""
+    config = TransportConfig(n_robots=4, layout="random", payload_mass=0.8, duration_s=2.0,
+                             end_on_payload_grounded=end)
+    group = TransportBatch(config, 4, 3, seed=5, nthread=1)
+    group.reset()
+    twins = [serial_twin(group, k) for k in range(3)]
+    for k, env in enumerate(twins[:2]):
+        x = env.layout.grasp_points[:, 0]
+        ids = _release_all_but(env, int(np.argmin(x) if k == 0 else np.argmax(x)))
+        lay = group._layouts[group._layout_of[k]]
+        lay.batch.bind("eq_active")[k, ids] = 0.0
+    grounded_code = task.TERMINATION_CODES[task.PAYLOAD_GROUNDED]
+    rng = np.random.default_rng(1)
+    ended_at = [None] * 3
+    contact_steps = [0] * 3
+    for step in range(1, 151):
+        actions = rng.uniform(-0.3, 0.3, (3, 4, 3))
+        _, reward, terminated, truncated, info = group.step(actions)
+        for k, env in enumerate(twins):
+            if ended_at[k] is not None:
+                continue
+            first = env.possible_agents[0]
+            _, s_rew, s_term, s_trunc, s_info = env.step(dict(zip(env.possible_agents, actions[k], strict=True)))
+            assert info["termination_code"][k] == s_info[first]["termination_code"]
+            assert terminated[k] == s_term[first] and truncated[k] == s_trunc[first]
+            assert abs(reward[k] - s_rew[first]) <= TOLERANCE
+            contact_steps[k] += env.physics.payload_floor_contact()
+            if s_term[first] or s_trunc[first]:
+                ended_at[k] = step
+            else:
+                assert np.array_equal(group.qpos[k], env.data.qpos)
+    if end:
+        for k in (0, 1):
+            assert ended_at[k] is not None and twins[k].termination_reason == task.PAYLOAD_GROUNDED, ended_at
+        assert contact_steps[0] == contact_steps[1] == 1  # it ended at the first contact
+    else:
+        assert ended_at[:2] == [None, None] and min(contact_steps[:2]) > 50, contact_steps
+    assert ended_at[2] is None and contact_steps[2] == 0
+    assert grounded_code not in info["termination_code"][2:]
+    print(f"end={end}: ended at steps {ended_at}, steps in contact {contact_steps}")

@@ -21,6 +21,20 @@ ROLLING_RESISTANCE_SPEED = 0.005
 """Wheel-rim speed, m/s, below which the rolling-resistance moment fades (``tanh``). A
 true sign function would flip the moment every step at standstill and make a parked
 robot chatter; 5 mm/s is 2.5% of the paper's 0.2 m/s."""
+FLOOR_CONTACT_SAFETY = 1e-3
+"""m added to the floor-contact pre-filter's threshold (``payload_floor_possible_of``): its
+bound is exact up to rounding, so this only absorbs floating-point error."""
+_CIRCLE_SIDES = 64  # a cylinder's rim, bounded by the circumscribed polygon
+
+
+class PayloadExtent(NamedTuple):
+    """The payload geom's points in its body frame, bounded once from the model (scalars,
+    or (K,) arrays over copies in the vector env)."""
+
+    reach: float  # the largest horizontal distance of a point from the body origin, m
+    low: float  # the lowest z of a point, m
+    high: float  # the highest z of a point, m
+    floor_gap: float  # floor height + both geoms' margins + FLOOR_CONTACT_SAFETY, m
 
 
 class Proprioception(NamedTuple):
@@ -125,6 +139,36 @@ class TransportPhysics:
             self.floor_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
             self.payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "payload_geom")
             self.payload_initial_height = float(config.robot.grasp_height)
+            self.payload_extent = self._payload_extent()
+            self._scratch: mujoco.MjData | None = None  # for payload_floor_contact_at, made on need
+
+    def _payload_extent(self) -> PayloadExtent:
+        m, g = self.model, self.payload_geom
+        kind, size = m.geom_type[g], m.geom_size[g]
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            points = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            angle = 2 * np.pi * np.arange(_CIRCLE_SIDES) / _CIRCLE_SIDES
+            rim = size[0] / math.cos(math.pi / _CIRCLE_SIDES)  # this polygon contains the circle
+            points = np.array([[rim * math.cos(a), rim * math.sin(a), z * size[1]]
+                               for a in angle for z in (-1, 1)])
+        elif kind == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = m.geom_dataid[g]
+            start = m.mesh_vertadr[mesh]
+            points = m.mesh_vert[start : start + m.mesh_vertnum[mesh]].astype(float)
+        else:  # any other shape: its bounding sphere
+            rb = m.geom_rbound[g]
+            points = np.array([[x, y, z] for x in (-rb, rb) for y in (-rb, rb) for z in (-rb, rb)])
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+        body = points @ rot.reshape(3, 3).T + m.geom_pos[g]  # geom frame -> body frame
+        level = np.allclose(m.geom_quat[self.floor_geom], [1.0, 0.0, 0.0, 0.0])
+        # A tilted floor is not bounded here: then every state is "maybe".
+        floor = float(m.geom_pos[self.floor_geom, 2]) if level else math.inf
+        return PayloadExtent(
+            reach=float(np.hypot(body[:, 0], body[:, 1]).max()), low=float(body[:, 2].min()),
+            high=float(body[:, 2].max()),
+            floor_gap=floor + float(m.geom_margin[g] + m.geom_margin[self.floor_geom]) + FLOOR_CONTACT_SAFETY)
 
     def _subtree_geoms(self, body: int) -> np.ndarray:
         m = self.model
@@ -318,9 +362,50 @@ class TransportPhysics:
         return forces
 
     def payload_floor_contact(self) -> bool:
-        """Is the payload touching the floor (any active MuJoCo contact between them)?"""
-        d = self.data
-        if not self.grasp_enabled or d.ncon == 0:
+        """Is the payload touching the floor now: does MuJoCo's collision, run on the current
+        ``qpos`` (the end of the last step), find a contact between them?
+
+        ``payload_floor_possible_of`` rules most states out in numpy first; the rest go to
+        ``payload_floor_contact_at``. (``data.contact`` after ``mj_step`` would answer for
+        the state before the last substep's integration, which the vector env cannot read.)"""
+        if not self.grasp_enabled:
+            return False
+        qpos = self.data.qpos
+        return bool(self.payload_floor_possible_of(qpos)) and self.payload_floor_contact_at(qpos)
+
+    def payload_floor_possible_of(self, qpos: np.ndarray, extent: PayloadExtent | None = None) -> np.ndarray:
+        """False where the payload cannot touch the floor, from qpos with any leading batch
+        dims (True: maybe; ask ``payload_floor_contact_at``).
+
+        A lower bound of the payload's lowest point: the body's height plus the lowest
+        value of ``R[2] . p`` over points p with horizontal distance <= ``reach`` and
+        height in [``low``, ``high``] (``extent``, default this model's), that is
+        ``- |(R20, R21)| reach + min(R22 low, R22 high)``. The pose comes from the free
+        joint's qpos, the state the collision check sees (MjData's ``xpos``/``xmat`` are a
+        substep behind after ``mj_step``). NaN gives True."""
+        e = self.payload_extent if extent is None else extent
+        a = self.payload_qpos
+        w, x, y, z = (qpos[..., a + 3 + i] for i in range(4))
+        # The rotation's third row, written for an unnormalised quaternion (scaled by |q|^2).
+        norm2 = w * w + x * x + y * y + z * z
+        r20, r21 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x)
+        r22 = w * w - x * x - y * y + z * z
+        lowest = qpos[..., a + 2] + (np.minimum(r22 * e.low, r22 * e.high) - np.hypot(r20, r21) * e.reach) / norm2
+        return ~(lowest > e.floor_gap)
+
+    def payload_floor_contact_at(self, qpos: np.ndarray) -> bool:
+        """Does MuJoCo's collision (``mj_kinematics`` + ``mj_collision``) find a contact
+        between the payload and the floor at ``qpos``? Run on a scratch ``MjData`` of this
+        model, so the env's own data is untouched; the serial and the vector env both ask
+        this, so they agree bit for bit."""
+        m = self.model
+        d = self._scratch
+        if d is None:
+            d = self._scratch = mujoco.MjData(m)
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if d.ncon == 0:
             return False
         g1, g2 = d.contact.geom1, d.contact.geom2
         hit = ((g1 == self.payload_geom) & (g2 == self.floor_geom)) | (

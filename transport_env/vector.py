@@ -66,6 +66,7 @@ from transport_env.config import TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.errors import ActionError, ConfigError
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
+from transport_env.physics import PayloadExtent
 from transport_env.scenarios import Scenario, get_scenario
 
 ConfigFn = Callable[[int], TransportConfig]
@@ -207,6 +208,8 @@ class TransportBatch:
         self._drop_limit = np.zeros(k)
         self._arm_limit = np.zeros((k, 1))
         self._noise = np.zeros(k)
+        self._end_on_ground = np.zeros(k, dtype=bool)
+        self._extent = PayloadExtent(*(np.zeros(k) for _ in PayloadExtent._fields))
         self._weights: list = [None] * k
         # Episode state.
         self.steps = np.zeros(k, dtype=np.int64)
@@ -289,6 +292,8 @@ class TransportBatch:
                                   f"(control_dt / physics_dt); got {config.frame_skip} and {self.frame_skip}")
         self.configs[k] = config
         self._episode_constants(k, config)
+        for field, value in zip(self._extent, shell.physics.payload_extent, strict=True):
+            field[k] = value  # each copy's payload shape
         return shell
 
     def _check(self, config: TransportConfig) -> None:
@@ -352,6 +357,7 @@ class TransportBatch:
         self._drop_limit[k] = config.payload_drop_m
         self._arm_limit[k] = config.robot.arm_limit
         self._noise[k] = config.obs_noise
+        self._end_on_ground[k] = config.grasp_enabled and config.end_on_payload_grounded
         self._weights[k] = config.reward
 
     def _stack_weights(self):
@@ -444,9 +450,15 @@ class TransportBatch:
         finite = np.isfinite(qpos.sum(axis=1)) & np.isfinite(qvel.sum(axis=1)) & ~self._failed_sims
         with np.errstate(invalid="ignore"):
             heading, yaw_rate, forward, arm, arm_rate, upright = phys.proprioception_of(v["xmat"], qpos, qvel)
+            # The serial env's test (TransportPhysics.payload_floor_contact): the numpy
+            # pre-filter over all copies, MuJoCo's collision on the shell's scratch data
+            # for the few it cannot rule out.
+            grounded = self._end_on_ground & finite & phys.payload_floor_possible_of(qpos, self._extent)
+            for c in np.flatnonzero(grounded):
+                grounded[c] = self.shells[c].physics.payload_floor_contact_at(qpos[c])
             code = task.termination_code(finite, np.abs(qvel).max(axis=1), bad_acc - self._bad_acc,
                                          upright.min(axis=1), phys.payload_drop_of(v["xpos"]),
-                                         self._tip_cos, self._drop_limit)
+                                         self._tip_cos, self._drop_limit, payload_grounded=grounded)
         self._bad_acc = bad_acc
         unstable = code == _UNSTABLE
         heading_rel = heading - self.target_heading[:, None]
