@@ -3,6 +3,7 @@ and they do not tip (issue 12, "Done means" 1 and 3)."""
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -189,3 +190,69 @@ def test_grasp_forces_carry_the_payload_weight():
     assert forces.shape == (4, 3)
     assert math.isclose(forces[:, 2].sum(), 1.2 * 9.81, rel_tol=1e-3)
     assert np.all(forces[:, 2] > 0)
+
+
+SHAPES = {  # robust episodes with each payload shape (checked below)
+    "rectangle": 0, "disk": 1, "polygon": 2,
+}
+
+
+def _released_env(shape):
+    config = get_scenario("robust").config(SHAPES[shape])
+    assert config.payload_shape == shape
+    env = transport_env.parallel_env(config)
+    env.reset(seed=SHAPES[shape])
+    phys = env.physics
+    keep = int(np.argmin(env.layout.grasp_points[:, 0]))
+    env.data.eq_active[phys.grasp_eq[[i for i in range(phys.n) if i != keep]].ravel()] = 0
+    return env
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_the_floor_contact_prefilter_says_maybe_whenever_mujoco_finds_contact(shape):
+    """Grasps released on all but one robot: at every physics substep of the fall and the
+    rest on the floor, MuJoCo's collision finding payload-floor contact implies the
+    pre-filter said "maybe"; the filter rules out the held payload."""
+    env = _released_env(shape)
+    phys, data = env.physics, env.data
+    assert not phys.payload_floor_possible_of(data.qpos)  # held level: ruled out cheaply
+    contacts = maybes = 0
+    for _ in range(150 * env.config.frame_skip):  # 1.5 s
+        phys.step(1)
+        touching = phys.payload_floor_contact_at(data.qpos)
+        maybe = bool(phys.payload_floor_possible_of(data.qpos))
+        assert maybe or not touching, data.time
+        contacts += touching
+        maybes += maybe
+    assert contacts > 100, contacts  # the payload did come down
+    print(f"{shape}: {contacts} substeps in contact, {maybes} maybe")
+
+
+@pytest.mark.parametrize("shape", sorted(SHAPES))
+def test_the_floor_contact_test_is_mujocos_collision_and_the_prefilter_is_conservative(shape):
+    """Random payload poses (any orientation, heights from under the floor to above its
+    reach): ``payload_floor_contact_at`` equals the payload-floor contacts of
+    ``mj_forward``'s own contact list on the same state, and contact implies "maybe";
+    the filter also rules out a useful share of the poses."""
+    env = _released_env(shape)
+    phys = env.physics
+    model, data = env.model, mujoco.MjData(env.model)
+    rng = np.random.default_rng(7)
+    reach = phys.payload_extent.reach
+    a = phys.payload_qpos
+    qpos = np.tile(env.data.qpos, (400, 1))
+    quat = rng.normal(size=(400, 4))
+    quat[:200, 1:3] *= 0.05  # half of them near level, the case of a carried payload
+    qpos[:, a + 3 : a + 7] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    qpos[:, a + 2] = rng.uniform(-0.01, reach + 0.05, 400)
+    maybe = phys.payload_floor_possible_of(qpos)
+    touching = np.zeros(400, dtype=bool)
+    for k in range(400):
+        touching[k] = phys.payload_floor_contact_at(qpos[k])
+        data.qpos[:] = qpos[k]
+        mujoco.mj_forward(model, data)
+        g1, g2 = data.contact.geom1, data.contact.geom2
+        pair = {phys.payload_geom, phys.floor_geom}
+        assert touching[k] == any({int(x), int(y)} == pair for x, y in zip(g1, g2, strict=True)), k
+    assert not (touching & ~maybe).any()
+    assert touching.sum() > 40 and (~maybe).sum() > 100, (touching.sum(), (~maybe).sum())

@@ -157,7 +157,8 @@ def test_vector_matches_serial_when_grasps_are_released_and_the_payload_is_groun
             if ended_at[k] is not None:
                 continue
             first = env.possible_agents[0]
-            _, s_rew, s_term, s_trunc, s_info = env.step(dict(zip(env.possible_agents, actions[k], strict=True)))
+            step_actions = dict(zip(env.possible_agents, actions[k], strict=True))
+            _, s_rew, s_term, s_trunc, s_info = env.step(step_actions)
             assert info["termination_code"][k] == s_info[first]["termination_code"]
             assert terminated[k] == s_term[first] and truncated[k] == s_trunc[first]
             assert abs(reward[k] - s_rew[first]) <= TOLERANCE

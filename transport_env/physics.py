@@ -384,14 +384,17 @@ class TransportPhysics:
         joint's qpos, the state the collision check sees (MjData's ``xpos``/``xmat`` are a
         substep behind after ``mj_step``). NaN gives True."""
         e = self.payload_extent if extent is None else extent
-        a = self.payload_qpos
-        w, x, y, z = (qpos[..., a + 3 + i] for i in range(4))
-        # The rotation's third row, written for an unnormalised quaternion (scaled by |q|^2).
+        pose = qpos[..., self.payload_qpos + 2 : self.payload_qpos + 7]
+        # One state: Python floats (2 us against 15 for NumPy scalars on the serial hot path).
+        z0, w, x, y, z = pose.tolist() if pose.ndim == 1 else np.moveaxis(pose, -1, 0)
+        # The rotation's third row, written for an unnormalised quaternion (scaled by |q|^2);
+        # min and hypot spelled with operators that serve floats and arrays alike.
         norm2 = w * w + x * x + y * y + z * z
         r20, r21 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x)
         r22 = w * w - x * x - y * y + z * z
-        lowest = qpos[..., a + 2] + (np.minimum(r22 * e.low, r22 * e.high) - np.hypot(r20, r21) * e.reach) / norm2
-        return ~(lowest > e.floor_gap)
+        lo, hi = r22 * e.low, r22 * e.high
+        lowest = z0 + (0.5 * (lo + hi - abs(lo - hi)) - (r20 * r20 + r21 * r21) ** 0.5 * e.reach) / norm2
+        return np.logical_not(lowest > e.floor_gap)
 
     def payload_floor_contact_at(self, qpos: np.ndarray) -> bool:
         """Does MuJoCo's collision (``mj_kinematics`` + ``mj_collision``) find a contact
