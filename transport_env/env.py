@@ -149,7 +149,8 @@ class TransportEnv(ParallelEnv):
     it): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
     ``payload_drop_m`` below its start height), ``"payload_grounded"`` (the payload
-    touches the floor: any MuJoCo contact between the payload's geom and the floor;
+    touches the floor: MuJoCo's collision, run on the step's end state, finds a contact
+    between the payload's geom and the floor, as in the vector env;
     ``end_on_payload_grounded=False`` turns this ending off, and the evaluation harness
     measures the share of steps in contact either way, ``payload_grounded_fraction``),
     ``"unstable"`` (non-finite state,
