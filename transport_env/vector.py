@@ -16,8 +16,11 @@ serial env calls (``TransportPhysics.proprioception_of``/``payload_motion_of``,
 ``observation.build_observations``, ``task.reward_terms``, ``task.termination_code``),
 on arrays with a leading copy axis: no Python loop over copies or robots, except over
 the copies that ended (their resets), that carry sensor noise (one draw each from their
-own generator, so that each copy's stream is the serial env's), or whose payload mass
-changes this step. ``tests/test_vector.py`` holds trajectories bit-identical to the
+own generator, so that each copy's stream is the serial env's), whose payload mass
+changes this step, or whose payload the floor-contact pre-filter
+(``TransportPhysics.payload_floor_possible_of``) cannot rule off the floor: those run
+MuJoCo's collision on their row's qpos in their shell (``payload_floor_contact_at``),
+the serial env's own test. ``tests/test_vector.py`` holds trajectories bit-identical to the
 serial env's, and observations and rewards within 1e-12.
 
 Autoreset: Gymnasium's *same-step* mode (``AutoresetMode.SAME_STEP``). The step that
