@@ -385,7 +385,7 @@ class TransportPhysics:
         substep behind after ``mj_step``). NaN gives True."""
         e = self.payload_extent if extent is None else extent
         pose = qpos[..., self.payload_qpos + 2 : self.payload_qpos + 7]
-        # One state: Python floats (2 us against 15 for NumPy scalars on the serial hot path).
+        # One state: Python floats (1 us against 15 for NumPy scalars on the serial hot path).
         z0, w, x, y, z = pose.tolist() if pose.ndim == 1 else np.moveaxis(pose, -1, 0)
         # The rotation's third row, written for an unnormalised quaternion (scaled by |q|^2);
         # min and hypot spelled with operators that serve floats and arrays alike.
