@@ -226,9 +226,14 @@ class TrainConfig:
     @classmethod
     def from_json(cls, path: str | Path) -> TrainConfig:
         try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
+            data = json.loads(Path(path).read_text())
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{path}: cannot read the TrainConfig file: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a TrainConfig file must be a JSON object, got {type(data).__name__}")
+        return cls.from_dict(data)
 
 
 @dataclass(frozen=True)

@@ -303,6 +303,7 @@ cli_argv = st.one_of(
 @example(["bench", "--robots", "40", "--steps", "1", "--json", "-"])
 @example(["soak", "--steps", "-2", "--no-progress", "--json", "-"])
 @example(["train", "--robots", "8-2", "--timesteps", "0"])
+@example(["train", "--config", "0", "--timesteps", "0"])  # FileNotFoundError escaped
 @given(cli_argv)
 @settings(FUZZ, max_examples=40, suppress_health_check=[HealthCheck.too_slow,
                                                          HealthCheck.function_scoped_fixture])
