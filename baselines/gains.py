@@ -53,8 +53,8 @@ class Gains:
             check_positive("K", k)
         if (self.adaptation_gain is None) == (self.adaptation_rate is None):
             raise ConfigError("give exactly one of adaptation_gain (absolute) and adaptation_rate (relative)")
-        name = "adaptation_gain" if self.adaptation_gain is not None else "adaptation_rate"
-        values = getattr(self, name)
+        name, values = (("adaptation_gain", self.adaptation_gain) if self.adaptation_gain is not None
+                        else ("adaptation_rate", self.adaptation_rate))
         values = convert(tuple[float, ...], (values,) if isinstance(values, int | float) else values, name)
         for g in values:
             check_range(name, g, 0.0, math.inf)

@@ -165,7 +165,7 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
                 past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
                 result.max_arm_past_stop_deg = max(result.max_arm_past_stop_deg, past)
                 if any(term.values()):
-                    ending = info[agents[0]]["termination_reason"]
+                    ending = env.termination_reason
             if env.agents:
                 ending = "cut_short"  # the step budget ran out mid-episode
         except Exception as exc:  # noqa: BLE001 - a soak counts crashes instead of stopping
