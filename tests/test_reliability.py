@@ -25,7 +25,7 @@ from transport_env.task import UNSTABLE, termination_name
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo_r1.zip"
 
-# Measured limits (docs/reliability.md has the 10^6-step soak they come from). A test
+# Measured limits (docs/reliability.md has the soak and the per-pattern runs). A test
 # fails if a change makes the grasp softer or the arm stops weaker than this.
 MAX_STRETCH_MM = 2.0
 """Grasp stretch (arm tip to grasp point) under any full-torque pattern, mm."""
@@ -258,7 +258,7 @@ def test_soak_table_matches_its_json():
     """docs/reliability.md's soak table is the committed soak JSON, as the generator writes it."""
     from transport_env.soak import BEGIN, END, markdown
 
-    data = json.loads((ROOT / "docs" / "soak_1e6.json").read_text())
+    data = json.loads((ROOT / "docs" / "soak.json").read_text())
     doc = (ROOT / "docs" / "reliability.md").read_text()
     assert doc.split(BEGIN)[1].split(END)[0].strip() == markdown(data)
     assert data["crashes"] == 0 and data["nan_steps"] == 0 and "unstable" not in data["endings"]

@@ -238,7 +238,8 @@ def markdown(data: dict) -> str:
         ("crashes", str(data["crashes"])),
         ("steps with NaN", str(data["nan_steps"])),
         ("`unstable` endings", str(data["endings"].get("unstable", 0))),
-        ("worst grasp stretch", f"{data['max_grasp_stretch_mm']:.3f} mm"),
+        ("worst grasp stretch",
+         f"{data['max_grasp_stretch_mm']:.3f} mm" + _where(data["worst_stretch_config"])),
         ("worst arm past `robot.arm_limit_deg`", f"{data['max_arm_past_stop_deg']:.3f} deg"),
         ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
         ("payload shapes (episodes)", shapes),
@@ -247,6 +248,13 @@ def markdown(data: dict) -> str:
     ]
     lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
+
+
+def _where(config: dict | None) -> str:
+    if not config:
+        return ""
+    return (f" (pattern `{config['pattern']}`, N = {config['n_robots']}, {config['payload_shape']}, "
+            f"{config['payload_mass']:.2f} kg)")
 
 
 def update_doc(json_path: str, doc_path: str) -> None:
