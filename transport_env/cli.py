@@ -48,21 +48,32 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from transport_env.bench import run_bench
+    import os
+
+    from transport_env.bench import BenchResult, run_bench
 
     try:
         robots = tuple(int(n) for n in args.robots.split(","))
     except ValueError:
         raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
-    results = run_bench(robots, control_steps=args.steps)
+    results = run_bench(robots, control_steps=args.steps, num_envs=args.envs, nthread=args.threads,
+                        vector=not args.serial_only)
     if args.json != "-":
-        print(f"{'N':>3} {'env steps/s':>12} {'agent steps/s':>14} {'mj_step/s':>10} {'ratio':>6}")
+        print(f"{'backend':>8} {'N':>3} {'K':>4} {'thr':>3} {'env steps/s':>12} {'agent steps/s':>14} "
+              f"{'mj_step/s':>10} {'ratio':>6}")
         for r in results:
-            print(f"{r.n_robots:>3} {r.env_steps_per_s:>12.0f} {r.agent_steps_per_s:>14.0f} "
-                  f"{r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
-        print("ratio = env simulated s per wall s / raw mj_step simulated s per wall s (same run)")
+            if isinstance(r, BenchResult):
+                print(f"{r.backend:>8} {r.n_robots:>3} {r.num_envs:>4} {r.nthread:>3} "
+                      f"{r.env_steps_per_s:>12.0f} {r.agent_steps_per_s:>14.0f} "
+                      f"{r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
+            else:
+                print(f"{r.backend:>8} {r.n_robots:>3} {r.num_envs:>4}: act {r.us_per_step:.0f} us per team "
+                      f"and control step, env step {r.env_us_per_step:.0f} us")
+        print("ratio = env simulated s per wall s / raw physics (mj_step or Batch.step) simulated s per "
+              "wall s (same run)")
     if args.json:
-        _write_json({"results": [r.as_dict() for r in results]}, args.json)
+        _write_json({"results": [r.as_dict() for r in results],
+                     "load_average": list(os.getloadavg()), "cpus": os.cpu_count()}, args.json)
     return 0
 
 
@@ -246,10 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--xml", action="store_true", help="print the generated MJCF instead")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("bench", help="env throughput against raw mj_step, at several N")
+    p = sub.add_parser("bench", help="serial and vector env throughput against raw physics, at several N")
     p.add_argument("--robots", default="2,4,8,16", help="comma-separated N values (default 2,4,8,16)")
     p.add_argument("--steps", type=int, default=2000, help="control steps per timing (default 2000)")
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
+    p.add_argument("--envs", type=int, default=32, help="vector env copies K (default 32)")
+    p.add_argument("--threads", type=int, help="mujoco.batch threads (default: the available cores)")
+    p.add_argument("--serial-only", action="store_true", help="skip the vector rows")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scenarios", help="list the named scenarios")
@@ -308,7 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
     p.add_argument("--robots", help="N range, e.g. 2-8")
     p.add_argument("--envs", type=int, help="env copies")
-    p.add_argument("--workers", type=int, help="worker processes (0 = step the envs in-process)")
+    p.add_argument("--workers", type=int, help="worker processes of --vec-env process (0 = in-process)")
+    p.add_argument("--vec-env", choices=("batched", "process"),
+                   help="batched: all copies on mujoco.batch (default); process: worker processes")
     p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
     p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part "
                    "(into a new temporary folder unless --out is given)")
