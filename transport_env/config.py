@@ -18,6 +18,7 @@ from typing import Any
 
 from transport_env.errors import (
     ConfigError,
+    check_body,
     check_bool,
     check_choice,
     check_fields,
@@ -133,15 +134,6 @@ class RewardWeights:
     progress_saturation: float = field(default=1.0, metadata=valid(check_range, 0.05, 1.0))
 
 
-
-def _check_body(name: str, value: object, floor: float) -> float:
-    """A positive mass or inertia, and at least ``floor``: far below any payload here, but
-    above what MuJoCo compiles (it refuses bodies lighter than mjMINVAL, 1e-15)."""
-    v = check_positive(name, value)
-    if v < floor:
-        raise ConfigError(f"{name} must be > 0 and at least {floor:g}, got {value!r}")
-    return v
-
 @dataclass(frozen=True)
 class TransportConfig:
     """Everything that defines a transport task. Validated on construction.
@@ -182,8 +174,8 @@ class TransportConfig:
     n_robots: int = field(default=8, metadata=valid(check_int_range, MIN_ROBOTS, MAX_ROBOTS))
     payload_shape: str = field(default="disk", metadata=valid(check_choice, PAYLOAD_SHAPES))
     payload_size: Any = 0.5
-    payload_mass: float = field(default=1.0, metadata=valid(_check_body, 1e-6))
-    payload_inertia: float = field(default=0.33, metadata=valid(_check_body, 1e-9))
+    payload_mass: float = field(default=1.0, metadata=valid(check_body, 1e-6))
+    payload_inertia: float = field(default=0.33, metadata=valid(check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
     target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
     target_heading_deg: float = field(default=30.0, metadata=_FINITE)

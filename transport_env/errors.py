@@ -43,6 +43,15 @@ def check_positive(name: str, value: object) -> float:
     return v
 
 
+def check_body(name: str, value: object, floor: float) -> float:
+    """A positive mass or inertia, and at least ``floor``: far below any payload here, but
+    above what MuJoCo compiles (it refuses bodies lighter than mjMINVAL, 1e-15)."""
+    v = check_positive(name, value)
+    if v < floor:
+        raise ConfigError(f"{name} must be > 0 and at least {floor:g}, got {value!r}")
+    return v
+
+
 def check_int_range(name: str, value: object, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
