@@ -249,7 +249,7 @@ class TrainConfig:
             data = json.loads(Path(path).read_text())
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
-        except (OSError, UnicodeDecodeError) as exc:
+        except (OSError, UnicodeDecodeError) as exc:  # found by tests/test_fuzz.py: `train --config 0`
             raise ConfigError(f"{path}: cannot read the TrainConfig file: {exc}") from exc
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: a TrainConfig file must be a JSON object, got {type(data).__name__}")

@@ -48,10 +48,12 @@ Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first obse
   for everyone (``sigma = +1``), and there are no pullers. ``theta = pi`` is an unstable
   equilibrium: a robot that starts facing away swings round its grasp point (a pushed
   trailer) until it faces the target.
-* ``roles="arm_aware"`` (option; default ``"paper"``): a robot with ``|theta| > pi/2``
-  becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+ ratio * (pi -
-  |theta0|)`` stays inside the arm range less a margin; otherwise it is a pusher. It
-  keeps arms further from their limits.
+* ``roles="arm_aware"`` (default since transport_v1; ``"paper"`` before): a robot with
+  ``|theta| > pi/2`` becomes a puller only if its arm can absorb the turn, i.e. ``phi0 -+
+  ratio * (pi - |theta0|)`` stays inside the arm range less a margin; otherwise it is a
+  pusher. ``"paper"`` makes every robot facing away a puller. It keeps arms further from
+  their limits; on v1's hinge grasp the paper rule left arms on their stops in more
+  ``robust`` episodes (docs/v1.md, section 6).
 
 Additions to the paper's law, each a documented switch (defaults in brackets; what each
 is worth, measured, is in docs/controller.md):
@@ -154,7 +156,7 @@ class AdaptiveController:
                  backward: str = "stabilised", initial_estimate=None, nominal: RobotParams | None = None,
                  adapt: bool = True, friction: str = "measured", bounds=(0.1, 10.0),
                  freeze_margin_deg: float | None = 3.0, freeze_on_saturation: bool = True,
-                 ramp_s: float = 3.0, roles: str = "paper", arm_budget_ratio: float = 1.25,
+                 ramp_s: float = 3.0, roles: str = "arm_aware", arm_budget_ratio: float = 1.25,
                  arm_budget_margin_deg: float = 10.0, replan: str = "restart",
                  replan_threshold_deg: float = 10.0, adapt_until_s: float | None = None):
         check_choice("backward", backward, BACKWARD_MODES)

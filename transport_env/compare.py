@@ -19,7 +19,7 @@ from tqdm import tqdm
 from transport_env.evaluation import run_episode
 from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory
 from transport_env.plots import plot_metrics, plot_trajectories
-from transport_env.policies import load_policy
+from transport_env.policies import load_policy, policy_label
 from transport_env.scenarios import get_scenario
 
 CSV_FIELDS = ("policy", "seed", "n_robots", *(name for name in METRICS if name != "seed"), "wall_time_s")
@@ -128,7 +128,8 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     failures: dict[str, dict[str, int]] = {}
     for p in policies:
         ms = [r.metrics for r in rows if r.policy == p]
-        lines.append(f"| {p} | {len(ms)} | " + " | ".join(_cells(name, ms) for name in columns) + " |")
+        cells = " | ".join(_cells(name, ms) for name in columns)
+        lines.append(f"| {policy_label(p)} | {len(ms)} | {cells} |")
         counts: dict[str, int] = {}
         for m in ms:
             if m.failure is not None:
@@ -137,7 +138,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     lines += ["", "| policy | failures |", "|---|---|"]
     for p in policies:
         text = ", ".join(f"{k}: {v}" for k, v in sorted(failures[p].items())) or "none"
-        lines.append(f"| {p} | {text} |")
+        lines.append(f"| {policy_label(p)} | {text} |")
     return "\n".join(lines) + "\n"
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from transport_env.defaults import default_payload_mass, default_payload_radius
 from transport_env.errors import (
     ConfigError,
     check_body,
@@ -121,6 +122,7 @@ class RewardWeights:
             weight reaches 1, in [0.05, 1]. At 1.0 (v0's default) the weight still rises
             at v_des: running slow by e costs e, fast only (e/sigma)^2, so a learner's
             optimum lies above v_des; below 1 the weight is flat there and it is v_des.
+            Default 0.5 since transport_v1 (symmetric about v_des).
     """
 
     speed: float = field(default=1.0, metadata=_NON_NEGATIVE)
@@ -131,7 +133,7 @@ class RewardWeights:
     arm_limit: float = field(default=0.5, metadata=_NON_NEGATIVE)
     speed_scale: float = field(default=0.25, metadata=valid(check_positive))
     arm_margin: float = field(default=0.8, metadata=valid(check_range, 0.0, 0.99))
-    progress_saturation: float = field(default=1.0, metadata=valid(check_range, 0.05, 1.0))
+    progress_saturation: float = field(default=0.5, metadata=valid(check_range, 0.05, 1.0))
 
 
 @dataclass(frozen=True)
@@ -142,8 +144,10 @@ class TransportConfig:
         n_robots: number of robots N, in [2, 32].
         payload_shape: "disk", "rectangle" or "polygon".
         payload_size: disk radius (m); [length, width] of a rectangle (m); or a
-            convex polygon's vertex list [[x, y], ...] (m), about its own origin.
+            convex polygon's vertex list [[x, y], ...] (m), about its own origin. None (a
+            disk only): ``defaults.default_payload_radius(n_robots)``.
         payload_mass: payload mass, kg; at most ``robot.payload_capacity * n_robots``.
+            None: ``defaults.default_payload_mass`` (1 kg, at most 75% of capacity).
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
         payload_com_offset: [x, y] of the centre of mass from the shape's origin, m (the
             controller never sees it).
@@ -167,14 +171,17 @@ class TransportConfig:
         tip_angle_deg: a robot tilted further than this from upright has tipped over
             and ends the episode, deg.
         payload_drop_m: the episode ends if the payload falls this far below its start, m.
+        end_on_payload_grounded: a payload touching the floor ends the episode
+            (``payload_grounded``); False lets it go on. The share of steps in contact is
+            measured either way (``EpisodeMetrics.payload_grounded_fraction``).
         robot: the robot design, ``RobotSpec``.
         reward: reward weights, ``RewardWeights``.
     """
 
     n_robots: int = field(default=8, metadata=valid(check_int_range, MIN_ROBOTS, MAX_ROBOTS))
     payload_shape: str = field(default="disk", metadata=valid(check_choice, PAYLOAD_SHAPES))
-    payload_size: Any = 0.5
-    payload_mass: float = field(default=1.0, metadata=valid(check_body, 1e-6))
+    payload_size: Any = None  # None: transport_env.defaults.default_payload_radius (a disk)
+    payload_mass: float | None = None  # None: transport_env.defaults.default_payload_mass
     payload_inertia: float = field(default=0.33, metadata=valid(check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
     target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
@@ -191,13 +198,21 @@ class TransportConfig:
     grasp_enabled: bool = field(default=True, metadata=valid(check_bool))
     tip_angle_deg: float = field(default=30.0, metadata=valid(check_range, 1.0, 90.0))
     payload_drop_m: float = field(default=0.05, metadata=valid(check_positive))
+    end_on_payload_grounded: bool = field(default=True, metadata=valid(check_bool))
     robot: RobotSpec = field(default_factory=RobotSpec)
     reward: RewardWeights = field(default_factory=RewardWeights)
 
     def __post_init__(self) -> None:
         # Types and single-field ranges first (in field order), then what relates fields.
         coerce_fields(self)
+        if self.payload_size is None:
+            if self.payload_shape != "disk":
+                raise ConfigError(f"payload_size is required for payload_shape={self.payload_shape!r}")
+            object.__setattr__(self, "payload_size", default_payload_radius(self.n_robots))
         object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, self.payload_size))
+        if self.payload_mass is None:
+            object.__setattr__(self, "payload_mass", default_payload_mass(self.n_robots, self.robot))
+        check_body("payload_mass", self.payload_mass, 1e-6)
         capacity = self.payload_capacity
         if self.payload_mass > capacity + 1e-12:
             raise ConfigError(f"payload_mass must be in (0, {capacity:g}] kg for n_robots={self.n_robots} "
@@ -283,8 +298,17 @@ class TransportConfig:
         return int(round(self.duration_s / self.control_dt))
 
     def replace(self, **changes: Any) -> TransportConfig:
-        """A copy with some fields changed, validated again."""
+        """A copy with some fields changed, validated again. A payload mass or disk radius
+        equal to its default (``transport_env.defaults``) stays a default: it is derived
+        again, so ``TransportConfig().replace(n_robots=2)`` is ``TransportConfig(n_robots=2)``."""
         check_fields("config", changes, TransportConfig)
+        if "payload_mass" not in changes and self.payload_mass == default_payload_mass(self.n_robots,
+                                                                                       self.robot):
+            changes["payload_mass"] = None
+        disk = self.payload_shape == "disk" == changes.get("payload_shape", "disk")
+        default_size = disk and self.payload_size == default_payload_radius(self.n_robots)
+        if "payload_size" not in changes and default_size:
+            changes["payload_size"] = None
         return dataclasses.replace(self, **changes)
 
     @classmethod

@@ -13,14 +13,15 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError, ConfigError
-from transport_env.layout import Layout, make_layout
+from transport_env.errors import ActionError, ConfigError, check_fields
+from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import Proprioception, TransportPhysics
 from transport_env.rendering import display_available
 
 RANDOM_LAYOUT_TRIES = 100
-"""A random layout is redrawn until no two robots touch, at most this often."""
+"""A random layout is redrawn until no two robots touch and the robots can hold the
+payload statically (``layout.static_load_problem``), at most this often."""
 
 ACTION_FIELDS: tuple[str, ...] = ("right_wheel_torque", "left_wheel_torque", "arm_torque")
 """Names of the action entries, each in [-1, 1] times its motor's torque limit."""
@@ -77,14 +78,16 @@ class TransportEnv(ParallelEnv):
     """N differential-drive robots with 1-DOF arms carry one payload (MuJoCo).
 
     ## Description
-    Each robot point-grasps the payload's boundary with the tip of its arm (a MuJoCo
-    ``connect`` constraint: a ball joint). The wheels roll on the floor through friction
-    contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
+    Each robot point-grasps the payload's boundary with the tip of its arm: a hinge about
+    the vertical through the grasp point, so the payload turns about the grasp in the
+    plane only, as the paper's planar point grasp means in 3D (two MuJoCo ``connect``
+    constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor
+    through friction contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
     rolling-resistance moment proportional to its contact's normal force, so a carried
-    load is felt as drag); four passive frictionless casters keep the core level. The payload is a
-    free body held at grasp height by the robots alone. The team must move the payload
-    at ``target_speed`` along ``target_heading_deg`` without rotating it, with no
-    communication and no knowledge of the payload or of N. This is the system of
+    load is felt as drag); four passive frictionless casters keep the core level. The payload
+    is a free body held at grasp height by the robots alone: no weld, no applied force. The
+    team must move the payload at ``target_speed`` along ``target_heading_deg`` without
+    rotating it, with no communication and no knowledge of the payload or of N. This is the system of
     Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
     Compatible with Holonomic Constraints".
 
@@ -132,7 +135,7 @@ class TransportEnv(ParallelEnv):
     The terms are returned in ``infos[agent]["reward_<term>"]`` (``task.info_reward_terms(info)``
     gathers them into a dict) and sum exactly to the reward. Their weights are
     ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1, 0.05, 0, 0.5; ``speed_scale``
-    0.25, margin m = 0.8, ``progress_saturation`` p = 1).
+    0.25, margin m = 0.8, ``progress_saturation`` p = 0.5; v0's default was p = 1).
     The direction term is weighted by progress along u, so a payload at rest earns neither
     tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
     (running slow by a fraction e loses e, running fast only the speed kernel's
@@ -145,12 +148,35 @@ class TransportEnv(ParallelEnv):
     name of the last step's reason, and ``task.termination_name(code)`` turns a code back into
     it): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
-    ``payload_drop_m`` below its start height), ``"unstable"`` (non-finite state,
+    ``payload_drop_m`` below its start height), ``"payload_grounded"`` (the payload
+    touches the floor: any MuJoCo contact between the payload's geom and the floor;
+    ``end_on_payload_grounded=False`` turns this ending off, and the evaluation harness
+    measures the share of steps in contact either way, ``payload_grounded_fraction``),
+    ``"unstable"`` (non-finite state,
     MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
     ``unstable`` ending the last finite observation is returned: no NaN is ever
     observed. Truncation: after ``duration_s`` of simulated time, or after ``max_cycles``
     control steps when that is given (it then wins over ``duration_s``). Either way every
     agent finishes at once.
+
+    ## Layouts
+    ``layout="random"`` draws grasp points, arm angles and headings from the reset seed;
+    ``"even"`` spaces the robots evenly with arms along the inward normal; ``"explicit"``
+    takes ``placements``. A layout is accepted only if no two robots touch and the robots
+    can hold the payload statically: the payload's weight is shared over the grasps as
+    on identical compliant supports (vertical forces, plus moments about horizontal axes
+    where forces alone cannot balance it, as with N = 2), and every robot must keep at
+    least 60% (``layout.STATIC_TIP_MARGIN``) of its unloaded tipping moment about every
+    edge of its support polygon (wheel and caster contacts). A random layout that fails
+    is redrawn (up to 100 times); an even or explicit one is refused with a
+    ``ConfigError`` naming the robot, its load and the margin it keeps.
+
+    ## Defaults for every N
+    ``parallel_env(n_robots=n)`` works for every n in [2, 32] with every other field at
+    its default: the payload mass defaults to the paper's 1 kg capped at 75% of the
+    team's capacity (``robot.payload_capacity * n``: 0.6 kg for N = 2, 0.9 kg for N = 3),
+    and the disk radius to the paper's 0.5 m, grown from N = 9 on to keep the paper's
+    0.39 m of rim per robot (2 m at N = 32).
 
     ## Infos
     Each agent gets its own dict (writing into one leaves the others unchanged), and every
@@ -176,8 +202,8 @@ class TransportEnv(ParallelEnv):
     |---|---|---|
     | ``n_robots`` | 8 | N, 2-32 |
     | ``payload_shape`` | ``"disk"`` | ``"disk"``, ``"rectangle"`` or ``"polygon"`` |
-    | ``payload_size`` | 0.5 | disk radius; ``[length, width]``; or convex ``[[x, y], ...]`` (m) |
-    | ``payload_mass`` | 1.0 | kg, at most 0.4 kg x N (the carrying capacity) |
+    | ``payload_size`` | 0.5 to N = 8, then N x 0.0625 | disk radius; ``[l, w]``; or ``[[x, y], ...]`` (m) |
+    | ``payload_mass`` | min(1, 0.75 x 0.4 x N) | kg, at most 0.4 kg x N (the carrying capacity) |
     | ``payload_inertia`` | 0.33 | yaw inertia about the CoM, kg m^2 (independent of the shape) |
     | ``payload_com_offset`` | [0, 0] | CoM from the shape's origin, m (unknown to the controller) |
     | ``target_speed`` | 0.2 | m/s, 0-0.5 |
@@ -193,6 +219,7 @@ class TransportEnv(ParallelEnv):
     | ``mass_change`` | none | ``{"time_s": t, "factor": k}``: payload mass and inertia x k at t |
     | ``grasp_enabled`` | true | false leaves the robots free (kinematics tests) |
     | ``tip_angle_deg``, ``payload_drop_m`` | 30, 0.05 | termination thresholds |
+    | ``end_on_payload_grounded`` | true | a payload touching the floor ends the episode |
     | ``robot`` | ``RobotSpec()`` | the robot design (below) |
     | ``reward`` | ``RewardWeights()`` | reward weights |
 
@@ -205,7 +232,8 @@ class TransportEnv(ParallelEnv):
     to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
     phi uniformly in +-60 deg; the heading follows. In every layout the core is placed at
     grasp point - arm vector, so the holonomic constraint holds exactly at reset, and a
-    layout whose robots touch is redrawn (``random``) or refused (``even``, ``explicit``).
+    layout whose robots touch or cannot hold the payload statically (see Layouts above) is
+    redrawn (``random``) or refused (``even``, ``explicit``).
 
     ## The robot (``RobotSpec``, SI)
     | quantity | value | quantity | value |
@@ -239,10 +267,18 @@ class TransportEnv(ParallelEnv):
     and velocity, robot poses, grasp forces); ``global_state()`` returns the same as a
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
-    ## Version history
-    * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
-      reward term and ``RewardWeights.progress_saturation`` were added within v0; their
-      defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
+    ## Version History
+    * v1 (physics): the payload is really carried at every N. Each grasp is a vertical hinge (two
+      stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
+      which two robots let the payload swing about the line through their grasps and rest
+      on the floor (``robust`` seed 3: floor contact on 100% of steps). Contacts are
+      stiffer (``scene.CONTACT_SOLREF``/``CONTACT_SOLIMP``) so that the moment the hinges
+      pass to the robots does not make a team at rest creep. Layouts that cannot hold the
+      payload statically are redrawn or refused (see Layouts). New termination reason
+      ``payload_grounded`` (on by default) and metric ``payload_grounded_fraction``.
+      Defaults work for every N (v0's 1 kg default was above two robots' capacity). The
+      reward's ``progress_saturation`` defaults to 0.5, symmetric about v_des (v0's 1.0
+      rewarded running fast). PPO models trained on v0 are not retrained.
     * v1 (infos and clients): each agent gets its own info dict, and every value is a number,
       so that SuperSuit, TorchRL and BenchMARL read them unchanged. v0 shared one dict between
       all agents (a wrapper writing ``terminal_observation`` into one wrote it into all) and
@@ -251,6 +287,9 @@ class TransportEnv(ParallelEnv):
       ``TERMINATION_REASONS``/``TERMINATION_CODES``; the string is ``env.termination_reason``).
       Also new: ``max_cycles``, ``render_mode="human"``, and registration as ``transport_v1``
       in PettingZoo's registry (``pettingzoo.make("parallel", "transport_v1")``).
+    * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
+      reward term and ``RewardWeights.progress_saturation`` were added within v0; their
+      defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
     metadata = {"name": "transport_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
@@ -258,7 +297,11 @@ class TransportEnv(ParallelEnv):
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,
                  max_cycles: int | None = None, **fields: Any):
-        config = (config or TransportConfig()).replace(**fields) if fields else (config or TransportConfig())
+        if config is None:
+            check_fields("config", fields, TransportConfig)
+            config = TransportConfig(**fields)
+        elif fields:
+            config = config.replace(**fields)
         if max_cycles is not None:
             config = config.replace(duration_s=_max_cycles_duration(max_cycles, config.control_dt))
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -294,6 +337,7 @@ class TransportEnv(ParallelEnv):
             self._payload_inertia0 = self.model.body_inertia[body].copy()
         self._tip_cos = math.cos(math.radians(config.tip_angle_deg))
         self._drop_limit = config.payload_drop_m if config.grasp_enabled else math.inf
+        self._end_on_ground = config.grasp_enabled and config.end_on_payload_grounded
         self._arm_limit = config.robot.arm_limit
         self._renderer = None
         self._termination_reason: str | None = None
@@ -359,6 +403,7 @@ class TransportEnv(ParallelEnv):
             payload_height_drop=phys.payload_drop() if finite else 0.0,
             tip_cos=self._tip_cos,
             payload_drop_limit=self._drop_limit,
+            payload_grounded=finite and self._end_on_ground and phys.payload_floor_contact(),
         )
         self._bad_acc = bad_acc
         if reason == task.UNSTABLE:
@@ -469,14 +514,26 @@ class TransportEnv(ParallelEnv):
         self._mass_changed = factor != 1.0
 
     def _place_robots(self) -> None:
-        """Draw a layout whose robots do not touch; MuJoCo's collision check decides."""
+        """Draw a layout whose robots do not touch (MuJoCo's collision check decides) and
+        can hold the payload statically (``layout.static_load_problem``). A random layout
+        is redrawn; an even or explicit one that fails is refused with the reason."""
         tries = RANDOM_LAYOUT_TRIES if self.config.layout == "random" else 1
+        problem = None
         for _ in range(tries):
             self.layout = make_layout(self.config, self._rng)
+            if self.config.grasp_enabled:
+                problem = static_load_problem(self.config, self.layout)
+                if problem is not None:
+                    continue
             self.physics.reset(self.layout)
             contacts = self.physics.robot_contacts()
             if not contacts:
                 return
+            problem = None
+        if problem is not None:
+            raise ConfigError(f"layout={self.config.layout!r} cannot carry the payload "
+                              f"({self.config.payload_mass:g} kg, n_robots={self.config.n_robots})"
+                              + (f" in {tries} draws; last draw: " if tries > 1 else ": ") + problem)
         raise_overlap(self.config, contacts)
 
     def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:

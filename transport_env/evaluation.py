@@ -48,10 +48,14 @@ def run_episode(
     )}
     diag: dict[str, list] = {}
     reason = None
+    steps = grounded = 0
     while env.agents:
         actions = policy.act(obs)
         obs, _, term, _, info = env.step(actions)
         reason = env.termination_reason
+        steps += 1
+        # Counted before the break: the step that ends the episode may be the contact.
+        grounded += env.physics.payload_floor_contact()
         if reason is not None:
             break
         gs = env.global_state()
@@ -81,6 +85,7 @@ def run_episode(
         termination_reason=reason,
         arm_limit=config.robot.arm_limit,
         event_times=event_times(config),
+        payload_grounded_fraction=grounded / max(steps, 1),
     )
     metrics = episode_metrics(traj, seed)
     return EpisodeResult(metrics, traj if record else None, time.perf_counter() - start)

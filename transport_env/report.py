@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from transport_env.compare import EpisodeRow, run_comparison, summary_table, write_report
+from transport_env.compare import EpisodeRow, policy_label, run_comparison, summary_table, write_report
 from transport_env.errors import ConfigError
 from transport_env.plots import plot_success
 from transport_env.scenarios import get_scenario
@@ -91,7 +91,8 @@ def converged(rows: list[EpisodeRow], policy: str) -> tuple[int, int]:
 def _suite_table(results: dict[str, list[EpisodeRow]], policies: list[str],
                  cell: Callable[[list[EpisodeRow], str], str]) -> str:
     """A markdown table, one row per suite, one column per policy: ``cell(rows, policy)``."""
-    lines = ["| suite | " + " | ".join(policies) + " |", "|---|" + "---|" * len(policies)]
+    header = " | ".join(policy_label(p) for p in policies)
+    lines = [f"| suite | {header} |", "|---|" + "---|" * len(policies)]
     for suite, rows in results.items():
         lines.append(f"| {suite} | " + " | ".join(cell(rows, p) for p in policies) + " |")
     return "\n".join(lines) + "\n"

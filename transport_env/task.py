@@ -22,8 +22,9 @@ MIN_SPEED_SCALE = 0.05
 # Named reasons an episode terminates early.
 TIP_OVER = "tip_over"
 PAYLOAD_DROP = "payload_drop"
+PAYLOAD_GROUNDED = "payload_grounded"
 UNSTABLE = "unstable"
-TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE)
+TERMINATION_REASONS = (TIP_OVER, PAYLOAD_DROP, UNSTABLE, PAYLOAD_GROUNDED)
 
 # The per-agent infos hold numbers only (tensor libraries and vector wrappers stack them),
 # so the reason travels as a code: 0 while running or truncated, else 1 + its index here.
@@ -132,6 +133,7 @@ def termination_code(
     payload_height_drop,
     tip_cos: float,
     payload_drop_limit: float,
+    payload_grounded=False,
 ) -> np.ndarray:
     """Why each episode must end now, as an int: ``TERMINATION_CODES`` (0 for none, else
     ``1 +`` the reason's index in ``TERMINATION_REASONS``). Arguments are scalars or arrays of one shape (a
@@ -140,7 +142,8 @@ def termination_code(
     ``unstable`` outranks the other reasons."""
     unstable = np.logical_not(finite) | np.greater(new_bad_acc_warnings, 0) | np.logical_not(
         np.less_equal(max_abs_velocity, UNSTABLE_SPEED))
-    code = np.where(np.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, 0)
+    code = np.where(payload_grounded, _PAYLOAD_GROUNDED_CODE, 0)  # the lowest rank
+    code = np.where(np.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, code)
     code = np.where(np.less(min_uprightness, tip_cos), _TIP_OVER_CODE, code)
     return np.where(unstable, _UNSTABLE_CODE, code)
 
@@ -148,6 +151,7 @@ def termination_code(
 _TIP_OVER_CODE = TERMINATION_CODES[TIP_OVER]
 _PAYLOAD_DROP_CODE = TERMINATION_CODES[PAYLOAD_DROP]
 _UNSTABLE_CODE = TERMINATION_CODES[UNSTABLE]
+_PAYLOAD_GROUNDED_CODE = TERMINATION_CODES[PAYLOAD_GROUNDED]
 
 
 def termination_reason(
@@ -158,10 +162,13 @@ def termination_reason(
     payload_height_drop: float,
     tip_cos: float,
     payload_drop_limit: float,
+    payload_grounded: bool = False,
 ) -> str | None:
-    """The named reason the episode must end now, or None (``termination_code`` of one team)."""
+    """The named reason the episode must end now, or None (``termination_code`` of one team;
+    ``payload_grounded``: the payload touches the floor and that ends the episode)."""
     return termination_name(termination_code(finite, max_abs_velocity, new_bad_acc_warnings, min_uprightness,
-                                             payload_height_drop, tip_cos, payload_drop_limit))
+                                             payload_height_drop, tip_cos, payload_drop_limit,
+                                             payload_grounded))
 
 
 def termination_name(code: int) -> str | None:
