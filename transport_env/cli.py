@@ -235,7 +235,7 @@ VIDEO_SPEEDUP = 5.0
 
 POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, zero, random; "
                "adaptive:PRESET with PRESET default|paper|fixed|no-adapt, calibrated:SECONDS, ppo:PATH to a "
-               "model .zip) or module.path:Class")
+               "model .zip, rllib:PATH to a checkpoint folder of --engine rllib) or module.path:Class")
 
 
 def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:
@@ -325,7 +325,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes of --vec-env process (0 = in-process)")
     p.add_argument("--vec-env", choices=("batched", "process"),
                    help="batched: all copies on mujoco.batch (default); process: worker processes")
-    p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint .zip")
+    p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint (.zip; with "
+                   "--engine rllib a checkpoint folder)")
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3",
+                   help="sb3 (default) or rllib (Ray RLlib, needs the rllib extra; docs/scaling.md)")
+    p.add_argument("--num-env-runners", type=int, help="rllib: remote env runners (default: --workers)")
+    p.add_argument("--envs-per-runner", type=int, help="rllib: envs each runner steps "
+                   "(default: env copies / runners)")
+    p.add_argument("--num-learners", type=int, help="rllib: remote learners (default 0: in the driver)")
+    p.add_argument("--address", help="rllib: join a Ray cluster (ray://HOST:PORT, HOST:PORT or auto); "
+                   "default: start a local Ray instance")
     p.add_argument("--smoke", action="store_true", help="a few hundred timesteps through every part "
                    "(into a new temporary folder unless --out is given)")
     p.set_defaults(func=cmd_train)
