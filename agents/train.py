@@ -246,11 +246,14 @@ class TrainConfig:
         if not Path(path).is_file():
             raise ConfigError(f"train config file {str(path)!r} does not exist")
         try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
+            data = json.loads(Path(path).read_text())
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{path}: not valid JSON: {exc}") from exc
-        except OSError as exc:  # found by tests/test_fuzz.py: `train --config 0`
-            raise ConfigError(f"--config {path}: cannot read the file ({exc.strerror})") from exc
+        except (OSError, UnicodeDecodeError) as exc:  # found by tests/test_fuzz.py: `train --config 0`
+            raise ConfigError(f"{path}: cannot read the TrainConfig file: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a TrainConfig file must be a JSON object, got {type(data).__name__}")
+        return cls.from_dict(data)
 
 
 @dataclass(frozen=True)
