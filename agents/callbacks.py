@@ -13,8 +13,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.ppo_policy import PPOPolicy
 from agents.vec_env import TransportVecEnv
+from transport_env.benchmark.evaluation import EpisodeResult, evaluate, summary
 from transport_env.config import TransportConfig
-from transport_env.evaluation import EpisodeResult, evaluate, summary
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 
 
@@ -66,7 +66,7 @@ class EpisodeStatsCallback(BaseCallback):
 
 class EvaluationCallback(BaseCallback):
     """Scores the current policy (deterministic) on fixed seeded episodes with
-    ``transport_env.evaluation`` at timestep 0, at every multiple of ``eval_freq`` and at
+    ``transport_env.benchmark.evaluation`` at timestep 0, at every multiple of ``eval_freq`` and at
     the end, and logs ``eval/*`` next to a reference policy's ``eval_reference/*`` on the
     same episodes (evaluated once per launch; skipped with a message if it fails to load
     or run). Every evaluation is also appended to ``log_path`` as one JSON line."""
@@ -102,7 +102,7 @@ class EvaluationCallback(BaseCallback):
             self._evaluate()
 
     def _evaluate_reference(self) -> None:
-        from transport_env.policies import load_policy
+        from transport_env.benchmark.registry import load_policy
 
         start = time.perf_counter()
         try:

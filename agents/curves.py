@@ -114,7 +114,7 @@ def _until(series: dict, last: int) -> dict:
 
 
 def plot_training(run_dirs, path: str | Path, title: str | None = None, until: int | None = None) -> None:
-    from transport_env.plots import pyplot
+    from transport_env.benchmark.plots import pyplot
 
     plt = pyplot()
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]

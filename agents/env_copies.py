@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 
 from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
+from transport_env.benchmark.scenarios import Scenario, get_scenario, random_config
 from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_range
 from transport_env.observation import OBS_FIELDS
-from transport_env.scenarios import Scenario, get_scenario, random_config
 from transport_env.task import REWARD_TERMS, info_reward_terms
 from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
 

@@ -55,8 +55,8 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from agents.rllib_env import OBS_SCALE_KEY, TransportMultiAgentEnv, termination_name
 from agents.rllib_policy import META_FILE, MODULE_ID, RLlibPolicy
 from agents.train import TrainConfig, TrainResult, derived_seed
+from transport_env.benchmark.evaluation import evaluate, summary
 from transport_env.errors import ConfigError
-from transport_env.evaluation import evaluate, summary
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 
 
@@ -225,7 +225,7 @@ class _Run:
     def evaluate_reference(self) -> None:
         if self.cfg.reference_policy is None:
             return
-        from transport_env.policies import load_policy
+        from transport_env.benchmark.registry import load_policy
 
         start = time.perf_counter()
         try:

@@ -44,9 +44,9 @@ from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
 from agents.ppo_policy import check_model_zip
 from agents.vec_env import ScaledReward, TransportVecEnv
+from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError, check_fields, coerce_fields
-from transport_env.scenarios import get_scenario
 
 
 @dataclass(frozen=True)

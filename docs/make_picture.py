@@ -14,10 +14,10 @@ def main() -> None:
     sys.path.insert(0, str(ROOT))
     import imageio.v3 as iio
 
-    from transport_env.evaluation import run_episode
-    from transport_env.policies import load_policy
+    from transport_env.benchmark.evaluation import run_episode
+    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.scenarios import get_scenario
     from transport_env.rendering import FrameRenderer
-    from transport_env.scenarios import get_scenario
 
     config = get_scenario("paper").config(0).replace(duration_s=12.0)
     state = {"step": 0, "frame": None}

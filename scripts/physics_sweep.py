@@ -30,11 +30,11 @@ import pytest
 
 import transport_env.physics as physics_module
 from baselines.adaptive import AdaptiveController
-from transport_env.bench import bench_config
+from transport_env.benchmark.bench import bench_config
+from transport_env.benchmark.evaluation import run_episode
+from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.evaluation import run_episode
-from transport_env.scenarios import get_scenario
 
 DEFAULT_DT = 0.002
 SETTINGS = {

@@ -8,8 +8,8 @@ import csv
 import sys
 from pathlib import Path
 
-from transport_env.compare import EpisodeRow, summary_table
-from transport_env.metrics import EpisodeMetrics
+from transport_env.benchmark.compare import EpisodeRow, summary_table
+from transport_env.benchmark.metrics import EpisodeMetrics
 
 
 def _metrics(row: dict) -> EpisodeMetrics:

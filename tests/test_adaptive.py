@@ -14,10 +14,10 @@ from baselines.adaptive import AdaptiveController
 from baselines.dynamics import RobotParams, motor_torques, regressor
 from baselines.gains import DEFAULT_GAINS, PAPER_GAINS, Gains
 from transport_env import OBS_FIELDS, OBS_INDEX, Policy, TransportConfig
-from transport_env.evaluation import run_episode
-from transport_env.metrics import SPEED_TOLERANCE, direction_error_deg, settling_time
-from transport_env.policies import load_policy
-from transport_env.scenarios import get_scenario
+from transport_env.benchmark.evaluation import run_episode
+from transport_env.benchmark.metrics import SPEED_TOLERANCE, direction_error_deg, settling_time
+from transport_env.benchmark.registry import load_policy
+from transport_env.benchmark.scenarios import get_scenario
 
 PAPER = dict(n_robots=8, payload_mass=1.0, payload_inertia=0.33, target_speed=0.2,
              target_heading_deg=30.0, layout="random")

@@ -9,9 +9,9 @@ import pytest
 
 import transport_env
 from baselines.adaptive import AdaptiveController
-from transport_env.evaluation import run_episode
+from transport_env.benchmark.evaluation import run_episode
+from transport_env.benchmark.scenarios import get_scenario
 from transport_env.robot import RobotSpec
-from transport_env.scenarios import get_scenario
 
 CAPACITY = RobotSpec().payload_capacity
 

@@ -4,8 +4,8 @@ import csv
 import json
 import re
 
+from transport_env.benchmark.compare import run_comparison
 from transport_env.cli import main
-from transport_env.compare import run_comparison
 
 
 def _scenario(tmp_path):
@@ -58,8 +58,8 @@ def test_report_runs_every_suite_and_gathers_the_tables(tmp_path):
 def test_report_rejects_bad_suites():
     import pytest
 
+    from transport_env.benchmark.report import parse_suites
     from transport_env.errors import ConfigError
-    from transport_env.report import parse_suites
 
     assert [s.episodes for s in parse_suites("paper:3,heavy:1")] == [3, 1]
     for bad, match in (("paper", "SCENARIO:EPISODES"), ("paper:0", "episodes"), ("paper:x", "episodes"),

@@ -5,8 +5,8 @@ import re
 
 import pytest
 
+from transport_env.benchmark.metrics import METRICS
 from transport_env.cli import main
-from transport_env.metrics import METRICS
 
 
 def test_demo_writes_figures_metrics_and_video(tmp_path, capsys):
@@ -56,8 +56,8 @@ def test_a_bad_policy_argument_is_a_configuration_error_not_a_traceback(capsys, 
 
 def test_the_policy_help_names_every_registered_policy_and_gain_preset():
     from baselines.gains import GAIN_PRESETS
+    from transport_env.benchmark.registry import registered_policies
     from transport_env.cli import POLICY_HELP
-    from transport_env.policies import registered_policies
 
     named = set(re.findall(r"[\w-]+", POLICY_HELP))
     assert set(registered_policies()) <= named and set(GAIN_PRESETS) <= named

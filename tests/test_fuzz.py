@@ -24,11 +24,11 @@ from hypothesis import strategies as st
 
 import transport_env
 from transport_env import ActionError, ConfigError, TransportConfig
+from transport_env.benchmark.registry import load_policy
+from transport_env.benchmark.scenarios import SCENARIOS, get_scenario
 from transport_env.cli import main
 from transport_env.config import MassChange, MotorFailure, Placement, RewardWeights, Segment
-from transport_env.policies import load_policy
 from transport_env.robot import RobotSpec
-from transport_env.scenarios import SCENARIOS, get_scenario
 
 FUZZ = settings(max_examples=150, deadline=30_000, suppress_health_check=[HealthCheck.too_slow],
                 database=None)

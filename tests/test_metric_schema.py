@@ -6,10 +6,10 @@ import math
 import re
 from pathlib import Path
 
+from transport_env.benchmark.compare import CSV_FIELDS, TABLE_COLUMNS, EpisodeRow, summary_table
+from transport_env.benchmark.evaluation import EpisodeResult, summary
+from transport_env.benchmark.metrics import METRICS, EpisodeMetrics
 from transport_env.cli import _format_metrics
-from transport_env.compare import CSV_FIELDS, TABLE_COLUMNS, EpisodeRow, summary_table
-from transport_env.evaluation import EpisodeResult, summary
-from transport_env.metrics import METRICS, EpisodeMetrics
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,4 +55,4 @@ def test_each_metric_label_is_written_once_in_the_code():
         for label in {info.label, info.short} - common_words:
             where = [str(p.relative_to(ROOT)) for p, text in sources.items()
                      if re.search(re.escape(f'"{label}'), text)]
-            assert where == ["transport_env/metrics.py"], (label, where)
+            assert where == ["transport_env/benchmark/metrics.py"], (label, where)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from transport_env.metrics import (
+from transport_env.benchmark.metrics import (
     ARM_AT_LIMIT,
     NOT_CONVERGED,
     Trajectory,

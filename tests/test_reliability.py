@@ -18,8 +18,8 @@ from gymnasium.utils.env_checker import data_equivalence
 import transport_env
 import transport_env.cli
 from transport_env import ConfigError, TransportConfig
+from transport_env.benchmark.soak import run_soak
 from transport_env.geometry import plate_inertia
-from transport_env.soak import run_soak
 from transport_env.task import UNSTABLE, termination_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -183,7 +183,7 @@ def env2():
 
 
 def load(env, path):
-    from transport_env.policies import load_policy
+    from transport_env.benchmark.registry import load_policy
 
     return load_policy(f"ppo:{path}")(env)
 
@@ -245,7 +245,7 @@ def test_model_for_another_observation_size_is_refused_up_front(env2, tmp_path):
 
 
 def test_scenario_json_syntax_error_names_the_file_and_line(tmp_path):
-    from transport_env.scenarios import get_scenario
+    from transport_env.benchmark.scenarios import get_scenario
 
     path = tmp_path / "broken.json"
     path.write_text('{\n  "n_robots": 4,\n  "payload_mass": 0.8\n  "layout": "even"\n}\n')
@@ -256,7 +256,7 @@ def test_scenario_json_syntax_error_names_the_file_and_line(tmp_path):
 
 def test_soak_table_matches_its_json():
     """docs/reliability.md's soak table is the committed soak JSON, as the generator writes it."""
-    from transport_env.soak import BEGIN, END, markdown
+    from transport_env.benchmark.soak import BEGIN, END, markdown
 
     data = json.loads((ROOT / "docs" / "soak.json").read_text())
     doc = (ROOT / "docs" / "reliability.md").read_text()

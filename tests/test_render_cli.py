@@ -52,13 +52,13 @@ def test_bench_json_schema(tmp_path):
 
 @pytest.mark.slow
 def test_env_throughput_is_at_least_75_percent_of_raw_physics_at_n8():
-    from transport_env.bench import bench_one
+    from transport_env.benchmark.bench import bench_one
 
     assert bench_one(8, control_steps=3000).ratio >= 0.75
 
 
 @pytest.mark.slow
 def test_vector_env_throughput_is_at_least_90_percent_of_batch_step_at_n8():
-    from transport_env.bench import bench_vector
+    from transport_env.benchmark.bench import bench_vector
 
     assert bench_vector(8, num_envs=32, control_steps=200).ratio >= 0.9

@@ -195,9 +195,9 @@ def _evaluations(path: Path) -> list[dict]:
 @needs_netns
 def test_smoke_writes_a_checkpoint_that_evaluate_and_the_policy_loader_take(smoke_run, tmp_path):
     from agents.rllib_policy import RLlibPolicy
+    from transport_env.benchmark.evaluation import evaluate, summary
+    from transport_env.benchmark.registry import load_policy
     from transport_env.cli import main
-    from transport_env.evaluation import evaluate, summary
-    from transport_env.policies import load_policy
 
     out = smoke_run
     summary_json = json.loads((out / "summary.json").read_text())

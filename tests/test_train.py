@@ -15,10 +15,10 @@ from stable_baselines3 import PPO  # noqa: E402
 
 from agents.ppo_policy import PPOPolicy  # noqa: E402
 from agents.train import TrainConfig, train  # noqa: E402
+from transport_env.benchmark.evaluation import run_episode  # noqa: E402
 from transport_env.cli import main  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
 from transport_env.errors import ConfigError  # noqa: E402
-from transport_env.evaluation import run_episode  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -172,8 +172,8 @@ SHIPPED_MODELS = sorted((Path(__file__).resolve().parents[1] / "agents" / "model
 def test_every_shipped_model_runs_out_of_the_box(shipped):
     """`--policies adaptive,ppo:agents/models/ppo_r4.zip` must work from a clone, for every
     model shipped (those with memory: PPOPolicy builds their extra inputs)."""
+    from transport_env.benchmark.registry import load_policy
     from transport_env.config import TransportConfig
-    from transport_env.policies import load_policy
 
     config = TransportConfig(n_robots=12, payload_mass=2.4, layout="random", duration_s=1.0)
     result = run_episode(load_policy(f"ppo:{shipped}"), config, seed=0)
@@ -211,8 +211,8 @@ def test_shipped_ppo_r5_tracks_within_twice_the_adaptive_error_on_a_validation_s
     validation seeds the checkpoint was chosen on (disjoint from the report's seeds 0-29).
     It guards the shipped file, not the choice. The leak-free memory is what makes it:
     ppo_r4, the same network with a leaky memory, holds 1.27% here."""
-    from transport_env.policies import load_policy
-    from transport_env.scenarios import get_scenario
+    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.scenarios import get_scenario
 
     shipped = f"ppo:{Path(__file__).resolve().parents[1] / 'agents' / 'models' / 'ppo_r5.zip'}"
     config = get_scenario("random-medium").config(1000)

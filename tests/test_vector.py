@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from transport_env import task
+from transport_env.benchmark.scenarios import get_scenario, paper_config
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ActionError, ConfigError
-from transport_env.scenarios import get_scenario, paper_config
 from transport_env.vector import TransportBatch, TransportVectorEnv, assign_copies, config_source
 
 TOLERANCE = 1e-12

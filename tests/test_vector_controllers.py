@@ -7,8 +7,8 @@ import pytest
 
 from baselines.adaptive import AdaptiveController, FixedGainController
 from baselines.naive import NaiveController
+from transport_env.benchmark.scenarios import get_scenario
 from transport_env.env import TransportEnv
-from transport_env.scenarios import get_scenario
 from transport_env.vector import TransportVectorEnv
 
 CONTROLLERS = {

@@ -50,7 +50,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     import os
 
-    from transport_env.bench import BenchResult, run_bench
+    from transport_env.benchmark.bench import BenchResult, run_bench
 
     try:
         robots = tuple(int(n) for n in args.robots.split(","))
@@ -79,7 +79,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def _format_metrics(metrics: dict) -> str:
     """Every metric but the seed, one line each, labelled and formatted by its ``MetricInfo``."""
-    from transport_env.metrics import METRICS
+    from transport_env.benchmark.metrics import METRICS
 
     lines = []
     for key, info in METRICS.items():
@@ -92,7 +92,7 @@ def _format_metrics(metrics: dict) -> str:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from transport_env.scenarios import SCENARIOS
+    from transport_env.benchmark.scenarios import SCENARIOS
 
     for name, scenario in SCENARIOS.items():
         print(f"{name:<14} {scenario.description}")
@@ -100,10 +100,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from transport_env.evaluation import run_episode
-    from transport_env.plots import plot_time_series, plot_trajectories
-    from transport_env.policies import load_policy
-    from transport_env.scenarios import get_scenario
+    from transport_env.benchmark.evaluation import run_episode
+    from transport_env.benchmark.plots import plot_time_series, plot_trajectories
+    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.scenarios import get_scenario
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,9 +152,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from transport_env.evaluation import evaluate, summary
-    from transport_env.policies import load_policy
-    from transport_env.scenarios import get_scenario
+    from transport_env.benchmark.evaluation import evaluate, summary
+    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
     seeds = range(args.seed, args.seed + args.episodes)
@@ -165,7 +165,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from transport_env.compare import run_comparison, summary_table, write_report
+    from transport_env.benchmark.compare import run_comparison, summary_table, write_report
 
     policies = [p for p in args.policies.split(",") if p]
     seeds = list(range(args.seed, args.seed + args.episodes))
@@ -180,7 +180,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from transport_env.report import REPORT_SUITES, parse_suites, run_report, success_table
+    from transport_env.benchmark.report import REPORT_SUITES, parse_suites, run_report, success_table
 
     policies = [p for p in args.policies.split(",") if p]
     suites = parse_suites(args.scenarios) if args.scenarios else REPORT_SUITES
@@ -195,7 +195,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_soak(args: argparse.Namespace) -> int:
-    from transport_env.soak import merge, run_soak
+    from transport_env.benchmark.soak import merge, run_soak
 
     if args.merge:
         data = merge([json.loads(Path(p).read_text()) for p in args.merge])
@@ -298,7 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_comparison_options(p, out="report_out")
     # --suites: the flag's former name, still accepted
     p.add_argument("--scenarios", "--suites", dest="scenarios", help="SCENARIO:EPISODES,... (default: "
-                   "the report's, transport_env.report.REPORT_SUITES)")
+                   "the report's, transport_env.benchmark.report.REPORT_SUITES)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "

@@ -56,7 +56,7 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import mujoco.batch
@@ -70,7 +70,9 @@ from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.errors import ActionError, ConfigError
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
 from transport_env.physics import PayloadExtent
-from transport_env.scenarios import Scenario, get_scenario
+
+if TYPE_CHECKING:
+    from transport_env.benchmark.scenarios import Scenario
 
 ConfigFn = Callable[[int], TransportConfig]
 
@@ -98,6 +100,10 @@ def episode_seed(copy_seed: int, episode: int) -> int:
 def config_source(scenario: str | Scenario | TransportConfig | ConfigFn) -> ConfigFn:
     """seed -> TransportConfig from a scenario or suite name, a JSON path, a ``Scenario``,
     one fixed ``TransportConfig``, or any such callable."""
+    # Imported here: names and Scenarios belong to the benchmark, which the core does not
+    # import when it is imported.
+    from transport_env.benchmark.scenarios import Scenario, get_scenario
+
     if isinstance(scenario, TransportConfig):
         return lambda seed: scenario
     if isinstance(scenario, str):

@@ -227,7 +227,7 @@ def bench_controller(n_robots: int = 8, control_steps: int = 500, seed: int = 0)
     """The adaptive controller driving the paper's task (random layout, seed ``seed``):
     wall time of ``act`` and of ``env.step`` per control step, timed in one loop."""
     from baselines.adaptive import AdaptiveController
-    from transport_env.scenarios import paper_config
+    from transport_env.benchmark.scenarios import paper_config
 
     env = TransportEnv(paper_config().replace(n_robots=n_robots))
     policy = AdaptiveController.for_env(env)
@@ -253,7 +253,7 @@ def bench_controller_vector(n_robots: int = 8, num_envs: int = 32, nthread: int 
     """``bench_controller`` on ``num_envs`` copies of the paper's task: one ``act_rows``
     over all robots of all copies against one ``TransportBatch.step``, per team."""
     from baselines.adaptive import AdaptiveController
-    from transport_env.scenarios import paper_config
+    from transport_env.benchmark.scenarios import paper_config
     from transport_env.vector import TransportBatch
 
     config = paper_config().replace(n_robots=n_robots)

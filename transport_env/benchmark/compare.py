@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from transport_env.evaluation import run_episode
-from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory
-from transport_env.plots import plot_metrics, plot_trajectories
-from transport_env.policies import load_policy, policy_label
-from transport_env.scenarios import get_scenario
+from transport_env.benchmark.evaluation import run_episode
+from transport_env.benchmark.metrics import METRICS, EpisodeMetrics, Trajectory
+from transport_env.benchmark.plots import plot_metrics, plot_trajectories
+from transport_env.benchmark.registry import load_policy, policy_label
+from transport_env.benchmark.scenarios import get_scenario
 
 CSV_FIELDS = ("policy", "seed", "n_robots", *(name for name in METRICS if name != "seed"), "wall_time_s")
 """The columns of ``results.csv``: the episode's policy, seed and N, every metric, the wall time."""

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from transport_env.benchmark.metrics import METRICS, EpisodeMetrics, Trajectory, episode_metrics
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.metrics import METRICS, EpisodeMetrics, Trajectory, episode_metrics
 from transport_env.policy import Policy
 
 PolicyFactory = Callable[[TransportEnv], Policy]

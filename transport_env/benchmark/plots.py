@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from transport_env.metrics import METRICS, Trajectory
-from transport_env.policies import policy_label
+from transport_env.benchmark.metrics import METRICS, Trajectory
+from transport_env.benchmark.registry import policy_label
 
 TIME_SERIES_WINDOW_S = 30.0
 """Like the paper's Fig. 5, the time series show the transient at the start."""

@@ -19,8 +19,8 @@ import inspect
 from importlib.metadata import entry_points
 from pathlib import Path
 
+from transport_env.benchmark.evaluation import PolicyFactory
 from transport_env.errors import ConfigError
-from transport_env.evaluation import PolicyFactory
 from transport_env.policy import Policy, RandomPolicy, ZeroPolicy
 
 ENTRY_POINT_GROUP = "transport_env.policies"

@@ -14,10 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from transport_env.compare import EpisodeRow, policy_label, run_comparison, summary_table, write_report
+from transport_env.benchmark.compare import (
+    EpisodeRow,
+    policy_label,
+    run_comparison,
+    summary_table,
+    write_report,
+)
+from transport_env.benchmark.plots import plot_success
+from transport_env.benchmark.scenarios import get_scenario
 from transport_env.errors import ConfigError
-from transport_env.plots import plot_success
-from transport_env.scenarios import get_scenario
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from transport_env.benchmark.scenarios import _random_payload
 from transport_env.config import MotorFailure, TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 from transport_env.robot import MAX_ROLLING_RESISTANCE, RobotSpec
-from transport_env.scenarios import _random_payload
 
 SOAK_ROBOTS = (2, 32)
 EPISODE_S = (1.0, 6.0)
@@ -269,7 +269,7 @@ def update_doc(json_path: str, doc_path: str) -> None:
     Path(doc_path).write_text(f"{head}{BEGIN}\n{table}\n{END}{tail}")
 
 
-if __name__ == "__main__":  # python -m transport_env.soak SOAK.json docs/reliability.md
+if __name__ == "__main__":  # python -m transport_env.benchmark.soak SOAK.json docs/reliability.md
     import sys
 
     update_doc(sys.argv[1], sys.argv[2])
