@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from transport_env.defaults import default_payload_mass, default_payload_radius
+from transport_env.defaults import payload_defaults, replace_changes
 from transport_env.errors import (
     ConfigError,
     check_body,
@@ -25,6 +25,7 @@ from transport_env.errors import (
     check_fields,
     check_finite,
     check_int_range,
+    check_multiple,
     check_positive,
     check_range,
     checked,
@@ -140,48 +141,39 @@ class RewardWeights:
 class TransportConfig:
     """Everything that defines a transport task. Validated on construction.
 
-    Attributes:
+    Attributes (defaults and ranges: the field table of the spec, ``docs/env.md``):
         n_robots: number of robots N, in [2, 32].
         payload_shape: "disk", "rectangle" or "polygon".
-        payload_size: disk radius (m); [length, width] of a rectangle (m); or a
-            convex polygon's vertex list [[x, y], ...] (m), about its own origin. None (a
-            disk only): ``defaults.default_payload_radius(n_robots)``.
-        payload_mass: payload mass, kg; at most ``robot.payload_capacity * n_robots``.
-            None: ``defaults.default_payload_mass`` (1 kg, at most 75% of capacity).
+        payload_size: disk radius; [length, width] of a rectangle; or a convex polygon's
+            vertex list [[x, y], ...] about its own origin; m. None: a disk, ``defaults``.
+        payload_mass: kg, at most ``payload_capacity``. None: ``defaults``.
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
-        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m (the
-            controller never sees it).
+        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m.
         target_speed: desired payload speed v_des, m/s, in [0, 0.5].
-        target_heading_deg: desired direction of transport gamma, world frame, deg.
+        target_heading_deg: desired direction of transport, world frame, deg.
         layout: "even", "random" (seeded by ``reset(seed=...)``) or "explicit".
         placements: per-robot ``Placement``s; for, and only for, ``layout="explicit"``.
         duration_s: episode length; the episode is truncated after it, s.
         control_dt: control period, s; a multiple of ``physics_dt``, at most 0.01 (the
             adaptive controller chatters at 0.02).
         physics_dt: MuJoCo time step, s.
-        obs_noise: scale of Gaussian sensor noise; 1.0 gives the standard deviations
-            in ``transport_env.observation.OBS_NOISE_STD``; 0 disables noise.
-        schedule: optional legs (``Segment``) of a piecewise-straight transport; robots
-            are told only the current leg's speed and heading. It replaces
-            ``target_speed``/``target_heading_deg``, which must equal its first leg.
+        obs_noise: sensor-noise scale; 1.0 gives ``observation.OBS_NOISE_STD``, 0 none.
+        schedule: optional legs (``Segment``) of a piecewise-straight transport. It
+            replaces ``target_speed``/``target_heading_deg``, which must equal its first leg.
         motor_failures: robots whose motors go limp at a given time (``MotorFailure``).
         mass_change: an optional change of the payload's mass (``MassChange``).
-        grasp_enabled: attach the arms to the payload; False leaves the robots free and
-            builds no payload (to test kinematics and dynamics).
-        tip_angle_deg: a robot tilted further than this from upright has tipped over
-            and ends the episode, deg.
+        grasp_enabled: attach the arms to the payload; False leaves the robots free.
+        tip_angle_deg: a robot tilted further than this from upright ends the episode, deg.
         payload_drop_m: the episode ends if the payload falls this far below its start, m.
-        end_on_payload_grounded: a payload touching the floor ends the episode
-            (``payload_grounded``); False lets it go on. The share of steps in contact is
-            measured either way (``EpisodeMetrics.payload_grounded_fraction``).
+        end_on_payload_grounded: a payload touching the floor ends the episode.
         robot: the robot design, ``RobotSpec``.
         reward: reward weights, ``RewardWeights``.
     """
 
     n_robots: int = field(default=8, metadata=valid(check_int_range, MIN_ROBOTS, MAX_ROBOTS))
     payload_shape: str = field(default="disk", metadata=valid(check_choice, PAYLOAD_SHAPES))
-    payload_size: Any = None  # None: transport_env.defaults.default_payload_radius (a disk)
-    payload_mass: float | None = None  # None: transport_env.defaults.default_payload_mass
+    payload_size: Any = None  # None: defaults.payload_defaults
+    payload_mass: float | None = None
     payload_inertia: float = field(default=0.33, metadata=valid(check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
     target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
@@ -205,25 +197,19 @@ class TransportConfig:
     def __post_init__(self) -> None:
         # Types and single-field ranges first (in field order), then what relates fields.
         coerce_fields(self)
-        if self.payload_size is None:
-            if self.payload_shape != "disk":
-                raise ConfigError(f"payload_size is required for payload_shape={self.payload_shape!r}")
-            object.__setattr__(self, "payload_size", default_payload_radius(self.n_robots))
-        object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, self.payload_size))
-        if self.payload_mass is None:
-            object.__setattr__(self, "payload_mass", default_payload_mass(self.n_robots, self.robot))
+        size, mass = payload_defaults(self)
+        object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, size))
+        object.__setattr__(self, "payload_mass", mass)
         check_body("payload_mass", self.payload_mass, 1e-6)
-        capacity = self.payload_capacity
-        if self.payload_mass > capacity + 1e-12:
-            raise ConfigError(f"payload_mass must be in (0, {capacity:g}] kg for n_robots={self.n_robots} "
-                              f"(robot.payload_capacity = {self.robot.payload_capacity} kg per robot), "
-                              f"got {self.payload_mass!r}")
+        factor = max(1.0, self.mass_change.factor) if self.mass_change else 1.0  # to the heaviest mass
+        if self.payload_mass * factor > self.payload_capacity + 1e-12:
+            name = "payload_mass" if factor == 1.0 else f"payload_mass x mass_change.factor {factor:g}"
+            raise ConfigError(f"{name} must be in (0, {self.payload_capacity:g}] kg for n_robots="
+                              f"{self.n_robots} (robot.payload_capacity = {self.robot.payload_capacity} kg "
+                              f"per robot), got {self.payload_mass * factor:g}")
         self._check_placements()
         check_range("control_dt", self.control_dt, self.physics_dt, 0.01)
-        ratio = self.control_dt / self.physics_dt
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ConfigError(f"control_dt must be a whole multiple of physics_dt={self.physics_dt}, "
-                              f"got {self.control_dt}")
+        check_multiple("control_dt", self.control_dt, "physics_dt", self.physics_dt)
         check_range("duration_s", self.duration_s, self.control_dt, MAX_TIME_S)
         self._check_events()
 
@@ -245,11 +231,6 @@ class TransportConfig:
             if f.robot >= self.n_robots:
                 raise ConfigError(f"motor_failures[].robot must be in [0, {self.n_robots - 1}], "
                                   f"got {f.robot}")
-        change = self.mass_change
-        if change is not None and self.payload_mass * change.factor > self.payload_capacity + 1e-12:
-            raise ConfigError(f"mass_change.factor must keep the payload within capacity "
-                              f"{self.payload_capacity:g} kg; {self.payload_mass} kg x {change.factor} "
-                              "is more")
 
     @classmethod
     def with_schedule(cls, legs, **fields: Any) -> TransportConfig:
@@ -298,26 +279,15 @@ class TransportConfig:
         return int(round(self.duration_s / self.control_dt))
 
     def replace(self, **changes: Any) -> TransportConfig:
-        """A copy with some fields changed, validated again. A payload mass or disk radius
-        equal to its default (``transport_env.defaults``) stays a default: it is derived
-        again, so ``TransportConfig().replace(n_robots=2)`` is ``TransportConfig(n_robots=2)``."""
+        """A copy with some fields changed, validated again; a payload mass or disk radius
+        at its default stays a default (``defaults.replace_changes``)."""
         check_fields("config", changes, TransportConfig)
-        if "payload_mass" not in changes and self.payload_mass == default_payload_mass(self.n_robots,
-                                                                                       self.robot):
-            changes["payload_mass"] = None
-        disk = self.payload_shape == "disk" == changes.get("payload_shape", "disk")
-        default_size = disk and self.payload_size == default_payload_radius(self.n_robots)
-        if "payload_size" not in changes and default_size:
-            changes["payload_size"] = None
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **replace_changes(self, changes))
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TransportConfig:
         """Build from a plain dict (a parsed scenario file); unknown keys are an error."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"a scenario must be a JSON object, got {type(data).__name__}")
-        check_fields("config", data, cls)
-        return cls(**data)
+        return convert(cls, data, "config")
 
     @classmethod
     def from_json(cls, path: str | Path) -> TransportConfig:

@@ -2,13 +2,16 @@
 
 ``TransportConfig(n_robots=n)`` constructs and resets for every n in [2, 32] with every
 other field at its default; the payload's mass and disk radius follow these rules when
-they are left out (None).
+they are left out (None). The functions take a ``TransportConfig`` (which imports this
+module) by its fields.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
+from transport_env.errors import ConfigError
 from transport_env.robot import RobotSpec
 
 PAPER_PAYLOAD_MASS = 1.0
@@ -33,3 +36,27 @@ def default_payload_mass(n_robots: int, robot: RobotSpec) -> float:
 def default_payload_radius(n_robots: int) -> float:
     """m: ``max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 pi))``."""
     return round(max(PAPER_PAYLOAD_RADIUS, n_robots * RIM_PER_ROBOT / (2 * math.pi)), 9)
+
+
+def payload_defaults(config) -> tuple[Any, float]:
+    """``config``'s (payload_size, payload_mass), each None replaced by its default for
+    ``config.n_robots``. Only a disk has a default size."""
+    size, mass = config.payload_size, config.payload_mass
+    if size is None:
+        if config.payload_shape != "disk":
+            raise ConfigError(f"payload_size is required for payload_shape={config.payload_shape!r}")
+        size = default_payload_radius(config.n_robots)
+    return size, default_payload_mass(config.n_robots, config.robot) if mass is None else mass
+
+
+def replace_changes(config, changes: dict[str, Any]) -> dict[str, Any]:
+    """``changes`` for ``config.replace``, plus None for the payload mass and disk radius
+    that ``config`` has at their defaults and ``changes`` does not set: they are derived
+    again, so ``TransportConfig().replace(n_robots=2)`` is ``TransportConfig(n_robots=2)``."""
+    again = {}
+    if config.payload_mass == default_payload_mass(config.n_robots, config.robot):
+        again["payload_mass"] = None
+    disk = config.payload_shape == "disk" == changes.get("payload_shape", "disk")
+    if disk and config.payload_size == default_payload_radius(config.n_robots):
+        again["payload_size"] = None
+    return {**again, **changes}

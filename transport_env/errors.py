@@ -60,6 +60,14 @@ def check_int_range(name: str, value: object, low: int, high: int) -> int:
     return int(value)
 
 
+def check_multiple(name: str, value: float, base_name: str, base: float) -> float:
+    """``value`` a whole multiple of ``base`` (to 1e-9 of the ratio: floats such as 0.01 / 0.002)."""
+    ratio = value / base
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ConfigError(f"{name} must be a whole multiple of {base_name}={base}, got {value}")
+    return value
+
+
 def check_bool(name: str, value: object) -> bool:
     if not isinstance(value, bool):
         raise ConfigError(f"{name} must be true or false, got {value!r}")
