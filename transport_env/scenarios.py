@@ -94,6 +94,43 @@ def random_config(seed: int, n_range: tuple[int, int], duration_s: float = 40.0)
     )
 
 
+FULL_SPEED_RANGE = (0.05, 0.4)
+"""m/s: the target speeds of ``random-full``."""
+FULL_EVENT_WINDOW_S = (4.0, 16.0)
+"""s: when ``random-full``'s events and second legs happen. Inside the first 20 s, so that
+a training episode cut to 20 s still meets them."""
+
+
+def random_full_config(seed: int, n_range: tuple[int, int] = (2, 16), duration_s: float = 40.0
+                       ) -> TransportConfig:
+    """``random_config``, then each of: a target speed in ``FULL_SPEED_RANGE``; sensor noise
+    (half the episodes); a second leg of a random speed and heading (a third of them); one
+    robot's motors failing (a fifth, N >= 4); the payload's mass changing by 0.5-2x, within
+    capacity (a fifth). The draws have a generator of their own, so the team, payload and
+    heading are ``random_config``'s for the same seed."""
+    config = random_config(seed, n_range, duration_s)
+    rng = np.random.default_rng([seed, n_range[0], n_range[1], 1])
+    n = config.n_robots
+    changes: dict = {"target_speed": float(rng.uniform(*FULL_SPEED_RANGE))}
+    if rng.random() < 0.5:
+        changes["obs_noise"] = float(rng.uniform(0.0, 1.0))
+    if rng.random() < 1 / 3:
+        changes.update(schedule_fields((
+            {"start_s": 0.0, "target_speed": changes["target_speed"],
+             "target_heading_deg": config.target_heading_deg},
+            {"start_s": float(rng.uniform(*FULL_EVENT_WINDOW_S)),
+             "target_speed": float(rng.uniform(*FULL_SPEED_RANGE)),
+             "target_heading_deg": float(config.target_heading_deg + rng.uniform(-90.0, 90.0))},
+        )))
+    if n >= 4 and rng.random() < 0.2:
+        changes["motor_failures"] = ({"robot": int(rng.integers(n)),
+                                      "time_s": float(rng.uniform(*FULL_EVENT_WINDOW_S))},)
+    if rng.random() < 0.2:
+        factor = float(rng.uniform(0.5, min(2.0, config.payload_capacity / config.payload_mass)))
+        changes["mass_change"] = {"time_s": float(rng.uniform(*FULL_EVENT_WINDOW_S)), "factor": factor}
+    return config.replace(**changes)
+
+
 SCENARIOS: dict[str, Scenario] = {}
 
 
@@ -119,6 +156,10 @@ for _n in (12, 16):
 register(Scenario("robust", "N=2-16, every payload shape, 0.1-0.4 kg per robot, CoM offsets, "
                   "any heading, random layouts, 40 s (the controller's robustness suite)",
                   lambda seed: random_config(seed, (2, 16))))
+
+register(Scenario("random-full", "as robust, and 0.05-0.4 m/s, sensor noise, a second leg, a motor "
+                  "failure or a mass change drawn per episode, 40 s (the training distribution)",
+                  random_full_config))
 
 
 STRESS_DURATION_S = 60.0
