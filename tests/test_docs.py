@@ -2,7 +2,10 @@
 is the page docs/gen_env_md.py writes from the TransportEnv docstring today."""
 
 import importlib.util
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,3 +65,24 @@ def test_readme_usage_example_has_10_lines_and_runs(capsys):
     exec(compile(example, "README.md", "exec"), {})
     printed = capsys.readouterr().out.splitlines()
     assert len(printed) == example.count("print(") and all(printed)
+
+
+def test_the_core_imports_neither_the_benchmark_nor_baselines_nor_agents():
+    """The README's "Layout of the code": importing the env core (every module but the CLI)
+    loads nothing of transport_env.benchmark, baselines or agents. A fresh interpreter,
+    since this one has imported them all."""
+    core = sorted(p.stem for p in (ROOT / "transport_env").glob("*.py") if p.stem not in ("__init__", "cli"))
+    assert {"env", "vector", "config", "policy"} <= set(core)
+    code = ("import sys\n"
+            f"for name in {core!r}: __import__('transport_env.' + name)\n"
+            "import transport_env.wrappers\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('baselines', 'agents')\n"
+            "             or m.startswith('transport_env.benchmark')))")
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                          check=True)
+    assert done.stdout.strip() == "[]"
+    # and the check sees an import when there is one
+    done = subprocess.run([sys.executable, "-c", code.replace("import sys\n", "import sys, baselines\n")],
+                          env=env, capture_output=True, text=True, timeout=120, check=True)
+    assert done.stdout.strip() == "['baselines']"
