@@ -10,9 +10,10 @@ from transport_env.task import REWARD_TERMS, info_reward_terms
 
 
 def test_reward_terms_sum_to_the_reward():
-    # action_rate is off by default; switched on so that every term is exercised.
+    # action_rate and grasp_force are off by default; switched on so that every term is
+    # exercised.
     env = transport_env.parallel_env(n_robots=4, payload_mass=1.0,
-                                     reward=transport_env.RewardWeights(action_rate=0.5))
+                                     reward=transport_env.RewardWeights(action_rate=0.5, grasp_force=1.0))
     env.reset(seed=0)
     rng = np.random.default_rng(1)
     nonzero = dict.fromkeys(REWARD_TERMS, False)
@@ -147,3 +148,32 @@ def test_default_reward_is_symmetric_about_the_target_speed():
         terms = [sum_terms(reward_terms(PayloadMotion(s * u, 0.0), v_des, gamma, np.zeros((3, 3)),
                                         np.zeros(3), 1.4, old)) for s in (1.02 * v_des, 0.98 * v_des)]
         assert terms[0] - terms[1] > 0.019
+
+
+def test_grasp_force_term_is_the_peak_horizontal_grasp_force_over_the_even_weight_share():
+    from transport_env.config import RewardWeights
+    from transport_env.errors import ConfigError
+    from transport_env.vector import TransportBatch
+
+    weights = RewardWeights(grasp_force=2.0)
+    config = transport_env.TransportConfig(n_robots=4, reward=weights, duration_s=5.0)
+    env = transport_env.TransportEnv(config)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    mass = config.payload_mass
+    seen = []
+    for _ in range(60):  # random torques: the team squeezes and pulls the payload
+        _, _, _, _, infos = env.step({a: rng.uniform(-1, 1, 3) for a in env.agents})
+        forces = env.physics.grasp_forces()
+        share = np.linalg.norm(forces[:, :2], axis=-1).max() / (mass * 9.81 / config.n_robots)
+        assert infos["robot_0"]["reward_grasp_force"] == pytest.approx(-2.0 * share, rel=1e-12)
+        seen.append(share)
+    assert max(seen) > 0.05  # the check above saw real internal forces, not only zeros
+    # Off by default: the term is 0 and the reward is what it was before the term existed.
+    env0 = transport_env.TransportEnv(config.replace(reward=RewardWeights()))
+    env0.reset(seed=3)
+    _, rewards, _, _, infos = env0.step({a: np.full(3, 0.5) for a in env0.agents})
+    assert infos["robot_0"]["reward_grasp_force"] == 0.0
+    # The vector env cannot read constraint forces, so it refuses the weight by name.
+    with pytest.raises(ConfigError, match="reward.grasp_force"):
+        TransportBatch(config, n_robots=4, num_envs=1).reset(seed=0)

@@ -123,6 +123,10 @@ class RewardWeights:
             at v_des: running slow by e costs e, fast only (e/sigma)^2, so a learner's
             optimum lies above v_des; below 1 the weight is flat there and it is v_des.
             Default 0.5 since transport_v1 (symmetric about v_des).
+        grasp_force: weight of the penalty on the team's peak horizontal grasp force, as
+            a multiple of the even weight share m g / N (0: off, the default). Computed
+            from the global state, for training only: the policy still sees its own
+            observation. Serial env only (the vector env cannot read constraint forces).
     """
 
     speed: float = field(default=1.0, metadata=_NON_NEGATIVE)
@@ -134,6 +138,7 @@ class RewardWeights:
     speed_scale: float = field(default=0.25, metadata=valid(check_positive))
     arm_margin: float = field(default=0.8, metadata=valid(check_range, 0.0, 0.99))
     progress_saturation: float = field(default=0.5, metadata=valid(check_range, 0.05, 1.0))
+    grasp_force: float = field(default=0.0, metadata=_NON_NEGATIVE)
 
 
 @dataclass(frozen=True)

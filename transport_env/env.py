@@ -123,18 +123,19 @@ class TransportEnv(ParallelEnv):
     sigma = ``speed_scale`` * max(v_des, 0.05) (the formulas are ``task.reward_terms``):
 
     ```
-    reward      = speed + direction + yaw_rate + effort + action_rate + arm_limit
+    reward      = speed + direction + yaw_rate + effort + action_rate + arm_limit + grasp_force
     speed       =  w_speed       * exp(-((v.u - v_des)/sigma)^2)
     direction   =  w_direction   * exp(-((v x u)/sigma)^2) * clip(v.u / (p v_des), 0, 1)
     yaw_rate    = -w_yaw_rate    * omega_z^2
     effort      = -w_effort      * mean(a^2)
     action_rate = -w_action_rate * mean((a - a_prev)^2)    (0 on an episode's first step)
     arm_limit   = -w_arm_limit   * mean(clip((|phi|/phi_max - m)/(1 - m), 0, 1)^2)
+    grasp_force = -w_grasp_force * max_i |F_i,xy| / (m_p g / N)
     ```
 
     The terms are returned in ``infos[agent]["reward_<term>"]`` (``task.info_reward_terms(info)``
     gathers them into a dict) and sum exactly to the reward. Their weights are
-    ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1, 0.05, 0, 0.5; ``speed_scale``
+    ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1, 0.05, 0, 0.5, 0; ``speed_scale``
     0.25, margin m = 0.8, ``progress_saturation`` p = 0.5; v0's default was p = 1).
     The direction term is weighted by progress along u, so a payload at rest earns neither
     tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
@@ -563,9 +564,15 @@ class TransportEnv(ParallelEnv):
             motion = task.PayloadMotion(v[:2], float(w[2]))
         else:
             motion = task.PayloadMotion(np.zeros(2), 0.0)
+        share = None
+        if self.config.reward.grasp_force:
+            # Read only when asked for: the constraint rows cost a few us per robot.
+            weight = self.model.body_mass[self.physics.payload_body] * -self.model.opt.gravity[2]
+            even_share = weight / self.config.n_robots
+            share = np.linalg.norm(self.physics.grasp_forces()[:, :2], axis=-1) / even_share
         terms = task.reward_terms(
             motion, self._target_speed, self._target_heading, act, arm_angles,
-            self._arm_limit, self.config.reward, previous_actions=self._last_act,
+            self._arm_limit, self.config.reward, previous_actions=self._last_act, grasp_share=share,
         )
         return {name: float(value) for name, value in terms.items()}
 

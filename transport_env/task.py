@@ -12,8 +12,10 @@ from typing import Any
 import numpy as np
 
 from transport_env.config import RewardWeights
+from transport_env.errors import ConfigError
 
-REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit")
+REWARD_TERMS: tuple[str, ...] = ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit",
+                                 "grasp_force")
 """Names of the reward terms, in the order they are summed."""
 
 MIN_SPEED_SCALE = 0.05
@@ -67,6 +69,7 @@ def reward_terms(
     arm_limit: float,
     weights: RewardWeights,
     previous_actions: np.ndarray | None = None,
+    grasp_share: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The team reward's terms; the reward is their sum, in ``REWARD_TERMS`` order.
 
@@ -87,6 +90,10 @@ def reward_terms(
         action_rate = -w_r * mean((a - a_prev)^2)              (a_prev: last step's a;
                      0 on an episode's first step, when there is none)
         arm_limit = -w_a * mean(clip((|phi|/phi_max - m) / (1 - m), 0, 1)^2)
+        grasp_force = -w_g * max_i |F_i,xy| / (m_p g / N)     (``grasp_share``: (..., N),
+                     each grasp's horizontal force over the even weight share; 0 without)
+
+    ``grasp_share`` is required when ``weights.grasp_force > 0``.
     """
     v = motion.velocity
     ux, uy = np.cos(target_heading), np.sin(target_heading)
@@ -107,6 +114,17 @@ def reward_terms(
         rate = np.zeros(np.shape(along))
     else:
         rate = np.square(actions - previous_actions).sum(axis=(-2, -1)) / per_team
+    if grasp_share is None:
+        if weights.grasp_force:
+            raise ConfigError("reward.grasp_force > 0 needs the grasp forces, which this caller "
+                              "does not provide (the vector env cannot read them)")
+        squeeze = np.zeros(np.shape(along))
+    else:
+        # Horizontal only: the vertical share is set by the layout, and a penalty the policy
+        # cannot lower would only reward ending the episode early. At steady speed the
+        # payload needs no horizontal force, so what remains is the team squeezing or
+        # pulling it apart: internal force, which a decentralised team can learn to avoid.
+        squeeze = grasp_share.max(axis=-1)
     excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
     return {
         "speed": weights.speed * np.exp(-np.square((along - target_speed) / sigma)),
@@ -115,6 +133,7 @@ def reward_terms(
         "effort": -weights.effort * np.square(actions).sum(axis=(-2, -1)) / per_team,
         "action_rate": -weights.action_rate * rate,
         "arm_limit": -weights.arm_limit * np.square(excess).sum(axis=-1) / excess.shape[-1],
+        "grasp_force": -weights.grasp_force * squeeze,
     }
 
 

@@ -304,6 +304,9 @@ class TransportBatch:
             raise ConfigError("robot.wheel_rolling_resistance must be 0 in the vector env (the serial env "
                               "recomputes it from wheel contacts every physics step, which mujoco.batch "
                               f"does not expose), got {config.robot.wheel_rolling_resistance}")
+        if config.reward.grasp_force:
+            raise ConfigError("reward.grasp_force must be 0 in the vector env (it reads constraint forces, "
+                              f"which mujoco.batch does not expose), got {config.reward.grasp_force}")
         if not config.grasp_enabled:
             raise ConfigError("grasp_enabled must be true in the vector env")
 
