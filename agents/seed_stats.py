@@ -1,0 +1,131 @@
+"""Success and speed error across training seeds, with 95% stratified-bootstrap intervals.
+
+A learned policy is a distribution over training seeds, so one seed's figure says little.
+This reads the ``results.csv`` of every suite of a ``transport report`` folder and gives,
+per suite, each policy's success rate and median speed error with rliable's 95%
+percentile-bootstrap confidence intervals (Agarwal et al., 2021): the score matrix of a
+suite is (training seeds x evaluation episodes), and the bootstrap resamples the seeds
+within each episode and the episodes themselves (``task_bootstrap``). A policy with one
+seed (the controllers) then gets an interval over its episodes alone.
+
+    python -m agents.seed_stats results/report \
+        --group "PPO (3 seeds)=ppo,ppo:results/models/ppo_seed1.zip,ppo:results/models/ppo_seed2.zip" \
+        --group adaptive=adaptive --out docs/ppo_seeds.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from rliable import library as rly
+
+from transport_env.errors import ConfigError
+from transport_env.report import REPORT_SUITES
+
+CONFIDENCE = 0.95
+BOOTSTRAP_REPS = 20_000
+"""Resamples per interval; the interval ends move by < 0.5 percentage points between
+random states at this count."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    value: float
+    low: float
+    high: float
+
+    def format(self, fmt: str) -> str:
+        return f"{fmt.format(self.value)} [{fmt.format(self.low)}, {fmt.format(self.high)}]"
+
+
+def read_suite(path: Path) -> dict[str, dict[int, dict[str, str]]]:
+    """policy -> episode seed -> the CSV row, of one suite's ``results.csv``."""
+    rows: dict[str, dict[int, dict[str, str]]] = {}
+    with path.open(newline="") as f:
+        for row in csv.DictReader(f):
+            rows.setdefault(row["policy"], {})[int(row["seed"])] = row
+    return rows
+
+
+def score_matrix(rows: dict[str, dict[int, dict[str, str]]], specs: list[str], column: str) -> np.ndarray:
+    """(seeds, episodes) of ``column``, one row per policy spec, over the episodes all share."""
+    missing = [s for s in specs if s not in rows]
+    if missing:
+        raise ConfigError(f"policies {missing} have no rows in this suite; it has {sorted(rows)}")
+    episodes = sorted(set.intersection(*(set(rows[s]) for s in specs)))
+    return np.array([[_value(rows[s][e][column]) for e in episodes] for s in specs])
+
+
+def _value(text: str) -> float:
+    if text in ("True", "False"):
+        return float(text == "True")
+    return float(text) if text else np.nan
+
+
+def interval(scores: np.ndarray, statistic, seed: int = 0) -> Interval:
+    # rliable hands arch a RandomState, which arch 7 deprecates in favour of a Generator.
+    warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+    point, bounds = rly.get_interval_estimates(
+        {"x": scores}, lambda x: np.array([statistic(x)]), task_bootstrap=True, reps=BOOTSTRAP_REPS,
+        confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
+    return Interval(float(point["x"][0]), float(bounds["x"][0, 0]), float(bounds["x"][1, 0]))
+
+
+def suite_table(rows: dict[str, dict[int, dict[str, str]]], groups: dict[str, list[str]]) -> str:
+    lines = ["| policy | seeds | episodes | success | median speed error | median peak grasp force (N) |",
+             "|---|---|---|---|---|---|"]
+    for name, specs in groups.items():
+        success = score_matrix(rows, specs, "converged")
+        error = score_matrix(rows, specs, "speed_error_rel")
+        force = score_matrix(rows, specs, "max_grasp_force_N")
+        lines.append(f"| {name} | {len(specs)} | {success.shape[1]} | "
+                     f"{interval(success, np.mean).format('{:.0%}')} | "
+                     f"{interval(error, np.median).format('{:.2%}')} | "
+                     f"{interval(force, np.median).format('{:.2f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def seed_report(report: Path, groups: dict[str, list[str]]) -> str:
+    order = {suite.folder: i for i, suite in enumerate(REPORT_SUITES)}
+    suites = sorted((p.parent for p in report.glob("*/results.csv")),
+                    key=lambda folder: (order.get(folder.name, len(order)), folder.name))
+    if not suites:
+        raise ConfigError(f"{report}: no <suite>/results.csv here; run transport report first")
+    parts = [f"Per suite: mean success and median speed error (and peak grasp force) across "
+             f"seeds x episodes, with {CONFIDENCE:.0%} stratified-bootstrap confidence intervals "
+             f"(rliable, {BOOTSTRAP_REPS} resamples), from `{report}`.\n"]
+    for folder in suites:
+        parts.append(f"### {folder.name}\n\n" + suite_table(read_suite(folder / "results.csv"), groups))
+    return "\n".join(parts)
+
+
+def parse_group(text: str) -> tuple[str, list[str]]:
+    name, sep, specs = text.partition("=")
+    if not sep or not name or not specs:
+        raise ConfigError(f"--group must be NAME=SPEC[,SPEC...], got {text!r}")
+    return name, [s.strip() for s in specs.split(",") if s.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.seed_stats", description=__doc__.split("\n")[0])
+    parser.add_argument("report", type=Path, help="a transport report folder")
+    parser.add_argument("--group", action="append", required=True, help="NAME=SPEC[,SPEC...]: the "
+                        "policy specs (as in results.csv) of one policy's training seeds")
+    parser.add_argument("--out", type=Path, help="write the markdown here (default: print it)")
+    args = parser.parse_args(argv)
+    groups = dict(parse_group(g) for g in args.group)
+    text = seed_report(args.report, groups)
+    if args.out:
+        args.out.write_text(text)
+    else:
+        print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
