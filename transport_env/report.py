@@ -40,9 +40,10 @@ REPORT_SUITES: tuple[ReportSuite, ...] = (
     ReportSuite("waypoints", 5),
     ReportSuite("random-n12", 10),
     ReportSuite("random-n16", 10),
+    ReportSuite("random-n24", 10),
 )
-"""The default report: the paper, the medium random suite, the stress scenarios and two
-team sizes beyond the 2-8 that the shipped PPO model was trained on."""
+"""The default report: the paper, the medium random suite, the stress scenarios, two large
+teams and one (N = 24) beyond the 2-16 that the shipped PPO model was trained on."""
 
 
 def parse_suites(text: str) -> tuple[ReportSuite, ...]:

@@ -149,9 +149,8 @@ register(Scenario("random-medium", "N=5-8, random payload shape/mass/CoM/heading
                   lambda seed: random_config(seed, (5, 8))))
 register(Scenario("random-large", "N=9-16, random payload shape/mass/CoM/heading, 40 s",
                   lambda seed: random_config(seed, (9, 16))))
-for _n in (12, 16):
-    register(Scenario(f"random-n{_n}", f"N={_n} exactly, otherwise as random-large, 40 s (N unseen "
-                      "by a policy trained on 2-8)",
+for _n in (12, 16, 24):
+    register(Scenario(f"random-n{_n}", f"N={_n} exactly, otherwise as random-large, 40 s",
                       lambda seed, n=_n: random_config(seed, (n, n))))
 register(Scenario("robust", "N=2-16, every payload shape, 0.1-0.4 kg per robot, CoM offsets, "
                   "any heading, random layouts, 40 s (the controller's robustness suite)",
