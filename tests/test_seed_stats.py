@@ -1,0 +1,43 @@
+"""agents.seed_stats: the confidence intervals of the multi-seed table."""
+
+import csv
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+
+from agents.seed_stats import interval, main, score_matrix  # noqa: E402
+from transport_env.errors import ConfigError  # noqa: E402
+
+
+def _write(folder, rows):
+    folder.mkdir(parents=True)
+    with (folder / "results.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["policy", "seed", "converged", "speed_error_rel",
+                                               "max_grasp_force_N"])
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_intervals_cover_the_point_and_shrink_to_it_when_every_run_agrees():
+    rng = np.random.default_rng(0)
+    mixed = (rng.random((3, 20)) < 0.6).astype(float)
+    got = interval(mixed, np.mean)
+    assert got.value == pytest.approx(mixed.mean())
+    assert got.low < got.value < got.high and got.high - got.low > 0.1
+    same = interval(np.ones((3, 20)), np.mean)
+    assert (same.value, same.low, same.high) == (1.0, 1.0, 1.0)
+
+
+def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
+    rows = [{"policy": p, "seed": s, "converged": str(s % 2 == 0 or p == "a"), "speed_error_rel": 0.01 * s,
+             "max_grasp_force_N": 2.0} for p in ("a", "b1", "b2") for s in range(6)]
+    _write(tmp_path / "paper", rows)
+    assert main([str(tmp_path), "--group", "A=a", "--group", "B=b1,b2"]) == 0
+    out = capsys.readouterr().out
+    assert "### paper" in out
+    assert "| A | 1 | 6 | 100% [100%, 100%] |" in out
+    assert "| B | 2 | 6 | 50% [" in out
+    with pytest.raises(ConfigError, match="no rows"):
+        score_matrix({"a": {}}, ["missing"], "converged")
