@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from rliable import library as rly
 
+from transport_env.benchmark.report import REPORT_SUITES
 from transport_env.errors import ConfigError
-from transport_env.report import REPORT_SUITES
 
 CONFIDENCE = 0.95
 BOOTSTRAP_REPS = 20_000
