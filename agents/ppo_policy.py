@@ -1,4 +1,5 @@
-"""``PPOPolicy``: a saved SB3 PPO model as a ``transport_env.Policy`` (``ppo:PATH``).
+"""``PPOPolicy``: a saved SB3 PPO model as a ``transport_env.Policy`` (``ppo:PATH``; ``ppo``
+alone is the shipped model, ``DEFAULT_MODEL``).
 
 Every robot runs the same network on its own observation; ``act`` stacks all agents'
 observations into one batch and makes one deterministic ``predict`` call. The
@@ -22,6 +23,9 @@ from stable_baselines3 import PPO
 from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, recorded_memory
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
+
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "ppo.zip"
+"""The shipped model, which the spec ``ppo`` alone loads (its recipe: agents/recipes/ppo/)."""
 
 SB3_MEMBERS = ("data", "policy.pth")
 """Members every zip saved by stable-baselines3's ``save`` has: the JSON of the model's
@@ -89,8 +93,7 @@ class PPOPolicy:
     @classmethod
     def for_env(cls, env: TransportEnv, path: str | None = None) -> PPOPolicy:
         if path is None:
-            raise ConfigError("the ppo policy needs a model file: ppo:PATH, e.g. "
-                              "ppo:agents/models/ppo_r5.zip")
+            path = DEFAULT_MODEL
         model = load_model(path)
         policy = cls(model)
         agent = env.possible_agents[0]

@@ -251,7 +251,7 @@ policy_specs = st.one_of(
     st.builds(lambda n, a: f"{n}:{a}", st.sampled_from(["adaptive", "calibrated", "fixed-gain", "naive",
                                                         "ppo", "zero", "random"]),
               st.one_of(st.text(max_size=10), st.sampled_from(["paper", "fixed", "nan", "-1", "1e9",
-                                                               "agents/models/ppo_r1.zip", "README.md"]))),
+                                                               "agents/models/ppo.zip", "README.md"]))),
     st.builds(lambda m, c: f"{m}:{c}", st.sampled_from(SAFE_MODULES + ["", ".rel", "no_such_mod"]),
               st.one_of(st.sampled_from(["ZeroPolicy", "RandomPolicy", "TransportConfig", "pi", "loads",
                                          "int", "AdaptiveController", "PPOPolicy", "object"]),

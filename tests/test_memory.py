@@ -3,7 +3,6 @@ start of a memoryless model, and the same features in training and in ``PPOPolic
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,6 @@ from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402
 
 SPEC = MemorySpec()
-PPO_R2 = str(Path(__file__).resolve().parents[1] / "agents" / "models" / "ppo_r2.zip")
 WIDTH = len(OBS_FIELDS) + len(MEMORY_FIELDS)
 
 
@@ -124,8 +122,15 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
     venv = make_vec_env(cfg, 0)
     try:
         model = make_model(cfg, venv, tb_dir=tmp_path)
-        old = load_model(PPO_R2)
-        widened = warm_start(model, PPO_R2)
+        # A memoryless model with random weights stands for a trained one: the check is
+        # that the widened network computes exactly what the narrow one did.
+        narrow_cfg = cfg.replace(memory=False)
+        narrow_env = make_vec_env(narrow_cfg, 0)
+        narrow = str(tmp_path / "memoryless.zip")
+        make_model(narrow_cfg, narrow_env, tb_dir=tmp_path).save(narrow)
+        narrow_env.close()
+        old = load_model(narrow)
+        widened = warm_start(model, narrow)
         assert widened == ["mlp_extractor.policy_net.0.weight", "mlp_extractor.value_net.0.weight"]
         rng = np.random.default_rng(0)
         obs = rng.normal(size=(32, len(OBS_FIELDS))).astype(np.float32)
@@ -139,7 +144,7 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
         smaller = cfg.replace(memory=False, net_arch=(32, 32))
         plain = make_model(smaller, make_vec_env(smaller, 0), tb_dir=tmp_path)
         with pytest.raises(ConfigError, match="init_from"):
-            warm_start(plain, PPO_R2)
+            warm_start(plain, narrow)
     finally:
         venv.close()
 

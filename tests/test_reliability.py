@@ -23,7 +23,7 @@ from transport_env.soak import run_soak
 from transport_env.task import UNSTABLE, termination_name
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "agents" / "models" / "ppo_r1.zip"
+MODEL = ROOT / "agents" / "models" / "ppo.zip"
 
 # Measured limits (docs/reliability.md has the soak and the per-pattern runs). A test
 # fails if a change makes the grasp softer or the arm stops weaker than this.

@@ -165,30 +165,36 @@ def test_train_config_validates_and_round_trips(tmp_path):
     assert TrainConfig.from_json(path) == cfg
 
 
-SHIPPED_MODELS = sorted((Path(__file__).resolve().parents[1] / "agents" / "models").glob("*.zip"))
+MODELS = Path(__file__).resolve().parents[1] / "agents" / "models"
 
 
-@pytest.mark.parametrize("shipped", SHIPPED_MODELS, ids=[p.stem for p in SHIPPED_MODELS])
-def test_every_shipped_model_runs_out_of_the_box(shipped):
-    """`--policies adaptive,ppo:agents/models/ppo_r4.zip` must work from a clone, for every
-    model shipped (those with memory: PPOPolicy builds their extra inputs)."""
+def test_the_package_ships_one_model_and_ppo_alone_loads_it():
+    """The spec ``ppo`` with no path is the shipped model, and it runs out of the box at an
+    N it was never trained on (it builds its memory inputs itself)."""
+    from agents.ppo_policy import DEFAULT_MODEL
     from transport_env.config import TransportConfig
     from transport_env.policies import load_policy
 
-    config = TransportConfig(n_robots=12, payload_mass=2.4, layout="random", duration_s=1.0)
-    result = run_episode(load_policy(f"ppo:{shipped}"), config, seed=0)
+    assert sorted(p.name for p in MODELS.glob("*.zip")) == ["ppo.zip"]
+    assert DEFAULT_MODEL == MODELS / "ppo.zip"
+    config = TransportConfig(n_robots=20, payload_mass=4.0, layout="random", duration_s=1.0)
+    result = run_episode(load_policy("ppo"), config, seed=0)
     assert result.trajectory.termination_reason is None  # no tip-over, drop or blow-up
     actions = result.trajectory.actions
-    assert actions.shape[1:] == (12, 3) and np.all(np.abs(actions) <= 1.0)
-    assert np.abs(actions).max() > 0.1  # it drives, at an N it was never trained on
+    assert actions.shape[1:] == (20, 3) and np.all(np.abs(actions) <= 1.0)
+    assert np.abs(actions).max() > 0.1  # it drives
+    same = run_episode(load_policy(f"ppo:{MODELS / 'ppo.zip'}"), config, seed=0)
+    np.testing.assert_array_equal(same.trajectory.actions, actions)  # ppo:PATH is the same file
 
 
 def test_every_shipped_recipe_is_a_valid_train_config():
     """A recipe that no longer parses (a renamed field, a value out of range) is found
     here, not an hour into someone's re-run; and each writes under the git-ignored runs/."""
     recipes = sorted((Path(__file__).resolve().parents[1] / "agents" / "recipes").rglob("*.json"))
-    assert len(recipes) >= 10
-    for path in recipes:
+    assert len(recipes) == 3  # the shipped model's two stages and the grasp-force variant
+    scripts = sorted((Path(__file__).resolve().parents[1] / "scripts").rglob("*.json"))
+    assert scripts  # the RLlib scaling runs of docs/scaling.md
+    for path in recipes + scripts:
         cfg = TrainConfig.from_json(path)
         assert Path(cfg.out_dir).parts[0] == "runs", path
 
@@ -206,19 +212,17 @@ def test_smoke_without_out_can_run_twice(tmp_path, monkeypatch, capsys):
     assert capsys.readouterr().out.count(f"wrote {tmp_path}") == 2
 
 
-def test_shipped_ppo_r5_tracks_within_twice_the_adaptive_error_on_a_validation_seed():
-    """Issue 5's speed-error floor, on one episode: seed 1000 of random-medium, one of the
-    validation seeds the checkpoint was chosen on (disjoint from the report's seeds 0-29).
-    It guards the shipped file, not the choice. The leak-free memory is what makes it:
-    ppo_r4, the same network with a leaky memory, holds 1.27% here."""
+
+
+def test_shipped_ppo_tracks_as_well_as_adaptive_on_a_validation_seed():
+    """Seed 1002 of random-full (N = 9), one of the validation seeds the shipped seed was
+    chosen on (disjoint from the report's 0-29). It guards the shipped file: both converge,
+    and the PPO's speed error is within twice the adaptive controller's (measured: 1.05x)."""
     from transport_env.policies import load_policy
     from transport_env.scenarios import get_scenario
 
-    shipped = f"ppo:{Path(__file__).resolve().parents[1] / 'agents' / 'models' / 'ppo_r5.zip'}"
-    config = get_scenario("random-medium").config(1000)
-    errors = {}
-    for spec in ("adaptive", shipped):
-        metrics = run_episode(load_policy(spec), config, seed=1000, record=False).metrics
-        assert metrics.failure is None, (spec, metrics.failure)
-        errors[spec] = metrics.speed_error_rel
-    assert errors[shipped] <= 2.0 * errors["adaptive"], errors
+    config = get_scenario("random-full").config(1002)
+    metrics = {spec: run_episode(load_policy(spec), config, seed=1002, record=False).metrics
+               for spec in ("adaptive", "ppo")}
+    assert all(m.converged for m in metrics.values()), {s: m.failure for s, m in metrics.items()}
+    assert metrics["ppo"].speed_error_rel <= 2.0 * metrics["adaptive"].speed_error_rel

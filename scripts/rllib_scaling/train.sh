@@ -4,7 +4,7 @@
 # runners (docs/scaling.md quotes them). Run from the
 # repository root in the rllib venv; Ray starts inside a fresh network namespace here.
 set -euo pipefail
-here=agents/recipes/rllib_short
+here=scripts/rllib_scaling
 ns() { unshare -n sh -c "ip link set lo up && $*"; }
 ns nice -n 10 python -m transport_env.cli train --engine rllib --config $here/config.json \
     --num-env-runners 2 --envs-per-runner 8
