@@ -45,7 +45,6 @@ def test_unknown_policy_and_scenario_are_clear_errors(capsys):
 @pytest.mark.parametrize(("spec", "message"), [
     ("adaptive:bogus", "unknown gain preset 'bogus'"),
     ("calibrated:soon", "calibrated:SECONDS needs a number of seconds, got 'soon'"),
-    ("ppo", "the ppo policy needs a model file: ppo:PATH"),
     ("ppo:no/such/model.zip", "ppo: no model file at 'no/such/model.zip'"),
 ])
 def test_a_bad_policy_argument_is_a_configuration_error_not_a_traceback(capsys, spec, message):

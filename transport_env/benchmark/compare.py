@@ -19,7 +19,7 @@ from tqdm import tqdm
 from transport_env.benchmark.evaluation import run_episode
 from transport_env.benchmark.metrics import METRICS, EpisodeMetrics, Trajectory
 from transport_env.benchmark.plots import plot_metrics, plot_trajectories
-from transport_env.benchmark.registry import load_policy, policy_label
+from transport_env.benchmark.registry import load_policy
 from transport_env.benchmark.scenarios import get_scenario
 
 CSV_FIELDS = ("policy", "seed", "n_robots", *(name for name in METRICS if name != "seed"), "wall_time_s")
@@ -129,7 +129,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     for p in policies:
         ms = [r.metrics for r in rows if r.policy == p]
         cells = " | ".join(_cells(name, ms) for name in columns)
-        lines.append(f"| {policy_label(p)} | {len(ms)} | {cells} |")
+        lines.append(f"| {p} | {len(ms)} | {cells} |")
         counts: dict[str, int] = {}
         for m in ms:
             if m.failure is not None:
@@ -138,7 +138,7 @@ def summary_table(rows: list[EpisodeRow]) -> str:
     lines += ["", "| policy | failures |", "|---|---|"]
     for p in policies:
         text = ", ".join(f"{k}: {v}" for k, v in sorted(failures[p].items())) or "none"
-        lines.append(f"| {policy_label(p)} | {text} |")
+        lines.append(f"| {p} | {text} |")
     return "\n".join(lines) + "\n"
 
 

@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 
 from transport_env.benchmark.metrics import METRICS, Trajectory
-from transport_env.benchmark.registry import policy_label
 
 TIME_SERIES_WINDOW_S = 30.0
 """Like the paper's Fig. 5, the time series show the transient at the start."""
@@ -47,7 +46,7 @@ def plot_trajectories(trajectories: Mapping[str, Trajectory], path: str | Path, 
         for policy, traj in trajectories.items():
             p = traj.payload_position[traj.time <= traj.time[0] + window]
             style = {"color": "k", "lw": 2.2} if len(trajectories) == 1 else {"lw": 1.8}
-            ax.plot(p[:, 0], p[:, 1], label=f"payload CoM: {policy_label(policy)}", **style)
+            ax.plot(p[:, 0], p[:, 1], label=f"payload CoM: {policy}", **style)
         ax.plot(*first.payload_position[0, :2], "ks", ms=6)
         commanded = _commanded_path(first)[keep]
         ax.plot(commanded[:, 0], commanded[:, 1], "--", color="tab:blue", lw=1.2, label="commanded path")
@@ -95,7 +94,7 @@ def plot_metrics(rows, path: Path) -> None:
         for p in policies:
             vals = [getattr(r.metrics, name) for r in rows if r.policy == p]
             data.append([v for v in vals if v is not None and math.isfinite(v)] or [math.nan])
-        ax.boxplot(data, tick_labels=[policy_label(p) for p in policies], showfliers=True)
+        ax.boxplot(data, tick_labels=[p for p in policies], showfliers=True)
         ax.tick_params(axis="x", labelrotation=20, labelsize=8)
         ax.set_title(info.title, fontsize=10)
         ax.grid(alpha=0.3, axis="y")
@@ -118,7 +117,7 @@ def plot_success(rates: Mapping[str, Mapping[str, float]], policies: list[str], 
     fig, ax = plt.subplots(figsize=(max(7.0, 1.1 * len(suites) + 2), 4.5))
     for k, p in enumerate(policies):
         ax.bar(x + (k - (len(policies) - 1) / 2) * width, [rates[s][p] for s in suites], width,
-               label=policy_label(p))
+               label=p)
     ax.set_xticks(x, suites, rotation=30, ha="right")
     ax.set_ylabel("episodes converged")
     ax.set_ylim(0, 1.3)  # headroom for the legend above the bars

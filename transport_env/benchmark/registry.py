@@ -17,7 +17,6 @@ from __future__ import annotations
 import importlib
 import inspect
 from importlib.metadata import entry_points
-from pathlib import Path
 
 from transport_env.benchmark.evaluation import PolicyFactory
 from transport_env.errors import ConfigError
@@ -79,15 +78,3 @@ def load_policy(spec: str) -> PolicyFactory:
         return _factory(target, None)
     raise ConfigError(f"unknown policy {spec!r}; known: {sorted(known)}, or module.path:Class")
 
-
-V0_MODELS = ("ppo_r1", "ppo_r2", "ppo_r3", "ppo_r4", "ppo_r5", "ppo_r6")
-"""PPO models trained on ``transport_v0`` (``agents/models``); until they are retrained on
-v1 every table and plot labels their rows ``(v0 model)``: they were trained on v0's ball
-grasp and reward and are evaluated here on v1."""
-
-
-def policy_label(spec: str) -> str:
-    """How tables and plots name the policy ``spec``: the spec, marked if it is a v0 model."""
-    if spec.startswith("ppo:") and Path(spec[4:]).stem in V0_MODELS:
-        return f"{spec} (v0 model)"
-    return spec

@@ -14,13 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from transport_env.benchmark.compare import (
-    EpisodeRow,
-    policy_label,
-    run_comparison,
-    summary_table,
-    write_report,
-)
+from transport_env.benchmark.compare import EpisodeRow, run_comparison, summary_table, write_report
 from transport_env.benchmark.plots import plot_success
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.errors import ConfigError
@@ -98,7 +92,7 @@ def converged(rows: list[EpisodeRow], policy: str) -> tuple[int, int]:
 def _suite_table(results: dict[str, list[EpisodeRow]], policies: list[str],
                  cell: Callable[[list[EpisodeRow], str], str]) -> str:
     """A markdown table, one row per suite, one column per policy: ``cell(rows, policy)``."""
-    header = " | ".join(policy_label(p) for p in policies)
+    header = " | ".join(p for p in policies)
     lines = [f"| suite | {header} |", "|---|" + "---|" * len(policies)]
     for suite, rows in results.items():
         lines.append(f"| {suite} | " + " | ".join(cell(rows, p) for p in policies) + " |")

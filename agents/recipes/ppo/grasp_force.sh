@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The grasp-force variant: the shipped model fine-tuned for 3M timesteps with the reward's
-# grasp_force term (weight 1: the team's peak horizontal grasp force over the even weight
+# The grasp-force variant: the shipped model fine-tuned for 2M timesteps at lr 5e-5 with the reward's
+# grasp_force term (weight 0.3: the team's peak horizontal grasp force over the even weight
 # share). The term reads constraint forces, which the vector env cannot, so this runs on
 # the process adapter (--vec-env process). -> runs/ppo_grasp_force/model.zip
 set -euo pipefail
