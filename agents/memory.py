@@ -1,7 +1,7 @@
 """Agent-side memory: integrals of a robot's own velocity error, appended to its observation.
 
 The env's observation is the present only, so a policy that reads it has no integral
-action: a steady bias that depends on the layout (``ppo_r2``'s, in docs/training.md)
+action: a steady bias that depends on the layout (docs/training.md, lesson 3)
 cannot be removed by a function of the present. The adaptive
 controller removes it because its parameter estimates integrate its errors. This module
 gives a learned policy the same kind of state, built from nothing but the robot's own
@@ -20,8 +20,8 @@ sample counts only while both errors are inside ``band`` (start-up and turns, wh
 core does not move with the payload, are skipped), and the integral is clipped to
 ``+-limit``. It may also leak, with time constant ``time_constant_s``; ``None`` makes it
 a pure integral. Only a pure integral gives zero steady error: a policy that settles
-with a leaky integral ``I`` holds the error ``I / time_constant_s`` (what that did to
-``ppo_r4`` is measured in ``docs/training.md``).
+with a leaky integral ``I`` holds the error ``I / time_constant_s`` (docs/training.md,
+lesson 4).
 
 ``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
 and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in

@@ -77,16 +77,18 @@ def interval(scores: np.ndarray, statistic, seed: int = 0) -> Interval:
 
 
 def suite_table(rows: dict[str, dict[int, dict[str, str]]], groups: dict[str, list[str]]) -> str:
-    lines = ["| policy | seeds | episodes | success | median speed error | median peak grasp force (N) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| policy | seeds | episodes | success | median speed error | median peak grasp force (N) "
+             "| median mean grasp force (N) |", "|---|---|---|---|---|---|---|"]
     for name, specs in groups.items():
         success = score_matrix(rows, specs, "converged")
         error = score_matrix(rows, specs, "speed_error_rel")
-        force = score_matrix(rows, specs, "max_grasp_force_N")
+        peak = score_matrix(rows, specs, "max_grasp_force_N")
+        mean = score_matrix(rows, specs, "mean_grasp_force_N")
         lines.append(f"| {name} | {len(specs)} | {success.shape[1]} | "
                      f"{interval(success, np.mean).format('{:.0%}')} | "
                      f"{interval(error, np.median).format('{:.2%}')} | "
-                     f"{interval(force, np.median).format('{:.2f}')} |")
+                     f"{interval(peak, np.median).format('{:.2f}')} | "
+                     f"{interval(mean, np.median).format('{:.2f}')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -96,7 +98,7 @@ def seed_report(report: Path, groups: dict[str, list[str]]) -> str:
                     key=lambda folder: (order.get(folder.name, len(order)), folder.name))
     if not suites:
         raise ConfigError(f"{report}: no <suite>/results.csv here; run transport report first")
-    parts = [f"Per suite: mean success and median speed error (and peak grasp force) across "
+    parts = [f"Per suite: mean success and median speed error and grasp forces across "
              f"seeds x episodes, with {CONFIDENCE:.0%} stratified-bootstrap confidence intervals "
              f"(rliable, {BOOTSTRAP_REPS} resamples), from `{report}`.\n"]
     for folder in suites:

@@ -74,7 +74,7 @@ class TrainConfig:
         vec_env: ``"batched"`` (default): every copy in this process on ``mujoco.batch``
             (``agents.batched_vec_env``), ``sum_k N_k`` slots, no padding;
             ``"process"``: ``agents.vec_env``, copies in ``workers`` processes,
-            ``n_envs * n_range[1]`` slots with padding (the adapter of ppo_r1-r6).
+            ``n_envs * n_range[1]`` slots with padding.
         workers: worker processes stepping the copies (``vec_env="process"`` only); 0
             steps them in the trainer.
         nthread: ``mujoco.batch`` threads (``vec_env="batched"``; None: the available
@@ -319,7 +319,7 @@ def _initial(value: Any) -> Any:
 
 def _same_shape_space(saved_space, checkpoint: str | Path, space) -> dict[str, Any]:
     """Let a checkpoint resume on an env whose observation bounds moved but whose fields
-    did not (the arm-angle bound went from 81 to 90 deg after ppo_r1). The networks
+    did not (an arm-angle bound that moved from 81 to 90 deg). The networks
     never read the bounds (``ScaledObservation`` uses fixed scales), so only the shape
     must agree; SB3 compares whole Boxes and would refuse."""
     if saved_space.shape != space.shape:

@@ -15,7 +15,7 @@ def _write(folder, rows):
     folder.mkdir(parents=True)
     with (folder / "results.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["policy", "seed", "converged", "speed_error_rel",
-                                               "max_grasp_force_N"])
+                                               "max_grasp_force_N", "mean_grasp_force_N"])
         writer.writeheader()
         writer.writerows(rows)
 
@@ -32,7 +32,8 @@ def test_intervals_cover_the_point_and_shrink_to_it_when_every_run_agrees():
 
 def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
     rows = [{"policy": p, "seed": s, "converged": str(s % 2 == 0 or p == "a"), "speed_error_rel": 0.01 * s,
-             "max_grasp_force_N": 2.0} for p in ("a", "b1", "b2") for s in range(6)]
+             "max_grasp_force_N": 2.0, "mean_grasp_force_N": 1.0}
+            for p in ("a", "b1", "b2") for s in range(6)]
     _write(tmp_path / "paper", rows)
     assert main([str(tmp_path), "--group", "A=a", "--group", "B=b1,b2"]) == 0
     out = capsys.readouterr().out
