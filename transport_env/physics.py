@@ -25,6 +25,9 @@ FLOOR_CONTACT_SAFETY = 1e-3
 """m added to the floor-contact pre-filter's threshold (``payload_floor_possible_of``): its
 bound is exact up to rounding, so this only absorbs floating-point error."""
 _CIRCLE_SIDES = 64  # a cylinder's rim, bounded by the circumscribed polygon
+_EQUALITY_ROW = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+"""As a plain int: comparing an int array with the pybind11 enum itself makes NumPy compare
+element by element in Python (370 us per call at N = 24, against a few us)."""
 
 
 class PayloadExtent(NamedTuple):
@@ -351,7 +354,7 @@ class TransportPhysics:
         d = self.data
         nefc = d.nefc
         forces = np.zeros((self.n, 3))
-        rows = np.flatnonzero(d.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+        rows = np.flatnonzero(d.efc_type[:nefc] == _EQUALITY_ROW)
         if rows.size:
             robot = self._eq_row_of[d.efc_id[rows]]
             # Every equality is a connect (3 rows, x y z, consecutive); an inactive
