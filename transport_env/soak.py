@@ -18,6 +18,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
+import mujoco
 import numpy as np
 
 from transport_env.config import MotorFailure, TransportConfig
@@ -46,6 +47,7 @@ class SoakResult:
     max_grasp_stretch_mm: float = 0.0
     max_arm_past_stop_deg: float = 0.0
     worst_stretch_config: dict | None = None
+    abnormal_episodes: list[dict] = field(default_factory=list)
     robots_seen: list[int] = field(default_factory=list)
     shapes_seen: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
@@ -122,7 +124,9 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
     ``robots``: cycle through these N values instead of drawing N at random (tests use it
     to cover given sizes). ``checkpoint`` is called with the result so far (``complete``
     False) about every ``checkpoint_every`` steps, at the end of an episode, so a long
-    soak that is stopped keeps what it saw.
+    soak that is stopped keeps what it saw. An episode that ends ``unstable``, crashes or
+    sees a NaN is kept in ``abnormal_episodes`` (the first ``MAX_KEPT``), with what
+    ``replay_episode`` needs to run it again.
     """
     from tqdm import tqdm
 
@@ -135,29 +139,74 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
     start = time.perf_counter()
     while result.steps < steps:
         n = None if robots is None else robots[result.episodes % len(robots)]
+        config = soak_config(rng, n)
+        # Seeds of their own, so that one episode can be replayed without the rest.
+        env_seed, action_seed = (int(x) for x in rng.integers(2**31, size=2))
         try:
-            config = soak_config(rng, n)
             env = TransportEnv(config)
-            env.reset(seed=int(rng.integers(2**31)))
         except ConfigError:
             result.refused_configs += 1  # e.g. a random layout with no room: refused by name
             continue
         seen.add(config.n_robots)
         shapes[config.payload_shape] += 1
-        actions = _Actions(rng, config.n_robots, adversarial)
+        episode = _Episode(env, env_seed, action_seed, adversarial)
+        episode.run(steps - result.steps, result)
+        result.steps += episode.steps
+        endings[episode.ending] += 1
+        if episode.abnormal and len(result.abnormal_episodes) < MAX_KEPT:
+            result.abnormal_episodes.append(episode.record())
+        result.episodes += 1
+        bar.update(episode.steps)
+        bar.set_postfix(episodes=result.episodes, refused=result.refused_configs, **dict(endings))
+        _tally(result, start, endings, shapes, seen)
+        crossed = result.steps // checkpoint_every > (result.steps - episode.steps) // checkpoint_every
+        if checkpoint is not None and crossed:
+            checkpoint(result)
+    bar.close()
+    _tally(result, start, endings, shapes, seen)
+    result.complete = True
+    return result
+
+
+MAX_KEPT = 20
+"""Abnormal episodes (and crash messages) kept in a soak result; all are counted."""
+
+
+class _Episode:
+    """One soak episode: full-torque commands into ``env`` from its reset, checking every
+    step (NaN in observations, reward and ``state()``; grasp stretch; arm past its stop)."""
+
+    def __init__(self, env: TransportEnv, env_seed: int, action_seed: int, adversarial: bool):
+        self.env, self.env_seed, self.action_seed, self.adversarial = env, env_seed, action_seed, adversarial
+        self.actions = _Actions(np.random.default_rng(action_seed), env.config.n_robots, adversarial)
+        self.steps = self.nan_steps = 0
+        self.ending = "truncated"
+        self.message = ""
+        self.max_abs_qvel = 0.0
+        self.bad_qacc_warnings = 0
+
+    @property
+    def abnormal(self) -> bool:
+        return self.ending in ("unstable", "crash") or self.nan_steps > 0
+
+    def run(self, budget: int, result: SoakResult,
+            visit: Callable[[TransportEnv, int], None] | None = None) -> None:
+        """Step until the episode ends or ``budget`` steps are done, folding the checks into
+        ``result`` (worsts, NaN steps, crashes); ``visit(env, k)`` after step k."""
+        env, config, actions = self.env, self.env.config, self.actions
         limit = config.robot.arm_limit
-        agents = list(env.possible_agents)
-        k, ending = 0, "truncated"
         try:
-            while env.agents and result.steps < steps:
-                act = actions(k)
-                obs, rew, term, trunc, info = env.step(dict(zip(agents, act, strict=True)))
-                k += 1
-                result.steps += 1
+            env.reset(seed=self.env_seed)
+            agents = list(env.possible_agents)
+            phys = env.physics
+            while env.agents and self.steps < budget:
+                obs, rew, term, trunc, info = env.step(dict(zip(agents, actions(self.steps), strict=True)))
+                self.steps += 1
+                if visit is not None:
+                    visit(env, self.steps)
                 if not (np.isfinite(np.stack(list(obs.values()))).all()
                         and math.isfinite(rew[agents[0]]) and np.isfinite(env.state()).all()):
-                    result.nan_steps += 1
-                phys = env.physics
+                    self.nan_steps += 1
                 stretch = 1e3 * float(phys.grasp_residuals().max())
                 if stretch > result.max_grasp_stretch_mm:
                     result.max_grasp_stretch_mm = stretch
@@ -165,25 +214,39 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
                 past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
                 result.max_arm_past_stop_deg = max(result.max_arm_past_stop_deg, past)
                 if any(term.values()):
-                    ending = env.termination_reason
+                    self.ending = env.termination_reason
+                    self.max_abs_qvel = float(np.abs(phys.data.qvel).max())
+                    self.bad_qacc_warnings = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
             if env.agents:
-                ending = "cut_short"  # the step budget ran out mid-episode
+                self.ending = "cut_short"  # the step budget ran out mid-episode
         except Exception as exc:  # noqa: BLE001 - a soak counts crashes instead of stopping
             result.crashes += 1
-            ending = "crash"
-            if len(result.crash_messages) < 20:
-                result.crash_messages.append("".join(traceback.format_exception_only(exc)).strip())
-        endings[ending] += 1
-        result.episodes += 1
-        bar.update(k)
-        bar.set_postfix(episodes=result.episodes, refused=result.refused_configs, **dict(endings))
-        _tally(result, start, endings, shapes, seen)
-        crossed = result.steps // checkpoint_every > (result.steps - k) // checkpoint_every
-        if checkpoint is not None and crossed:
-            checkpoint(result)
-    bar.close()
-    _tally(result, start, endings, shapes, seen)
-    result.complete = True
+            self.ending = "crash"
+            self.message = "".join(traceback.format_exception_only(exc)).strip()
+            if len(result.crash_messages) < MAX_KEPT:
+                result.crash_messages.append(self.message)
+        result.nan_steps += self.nan_steps
+
+    def record(self) -> dict:
+        """What ``replay_episode`` needs, and what was seen."""
+        return {"ending": self.ending, "step": self.steps, "nan_steps": self.nan_steps,
+                "max_abs_qvel": self.max_abs_qvel, "bad_qacc_warnings": self.bad_qacc_warnings,
+                "message": self.message, "pattern": self.actions.pattern,
+                "env_seed": self.env_seed, "action_seed": self.action_seed, "adversarial": self.adversarial,
+                "config": self.env.config.to_dict()}
+
+
+def replay_episode(record: dict, visit: Callable[[TransportEnv, int], None] | None = None) -> SoakResult:
+    """Run one kept episode of ``SoakResult.abnormal_episodes`` again (``visit(env, k)`` is
+    called after each step), with the soak's checks; its ending is the one key of
+    ``endings``."""
+    env = TransportEnv(TransportConfig.from_dict(record["config"]))
+    episode = _Episode(env, record["env_seed"], record["action_seed"], record["adversarial"])
+    result = SoakResult()
+    episode.run(record["step"], result, visit)
+    result.steps, result.episodes, result.endings = episode.steps, 1, {episode.ending: 1}
+    if episode.abnormal:
+        result.abnormal_episodes.append(episode.record())
     return result
 
 
@@ -208,6 +271,7 @@ def merge(parts: list[dict]) -> dict:
         for name, count in part["shapes_seen"].items():
             out["shapes_seen"][name] = out["shapes_seen"].get(name, 0) + count
         out["crash_messages"] += part["crash_messages"]
+        out["abnormal_episodes"] += part.get("abnormal_episodes", [])  # older soaks kept none
         out["robots_seen"] = sorted(set(out["robots_seen"]) | set(part["robots_seen"]))
         if part["max_grasp_stretch_mm"] >= out["max_grasp_stretch_mm"]:
             out["max_grasp_stretch_mm"] = part["max_grasp_stretch_mm"]
