@@ -129,6 +129,21 @@ def test_soak_cli_writes_its_json(tmp_path):
     assert sum(data["endings"].values()) == data["episodes"]
 
 
+def test_a_kept_soak_episode_replays_exactly():
+    """``replay_episode`` runs an episode of the soak again from its record: the same
+    steps, ending and worst grasp stretch and arm overshoot, bit for bit."""
+    from transport_env.soak import SoakResult, _Episode, replay_episode, soak_config
+
+    config = soak_config(np.random.default_rng(7), n=6)
+    first = SoakResult()
+    episode = _Episode(transport_env.TransportEnv(config), 11, 12, adversarial=True)
+    episode.run(10_000, first)
+    again = replay_episode(json.loads(json.dumps(episode.record())))  # as read back from a soak JSON
+    assert again.endings == {episode.ending: 1} and again.steps == episode.steps > 50
+    assert again.max_grasp_stretch_mm == first.max_grasp_stretch_mm > 0
+    assert again.max_arm_past_stop_deg == first.max_arm_past_stop_deg
+
+
 # ----------------------------------------------------------------------- determinism
 def eventful_config() -> TransportConfig:
     """Noise, a motor failure, a mass change and rolling resistance all on."""

@@ -211,7 +211,8 @@ def cmd_soak(args: argparse.Namespace) -> int:
                           progress=not args.no_progress, checkpoint=save)
         result.command = command
         data = result.as_dict()
-    summary = {k: v for k, v in data.items() if k not in ("worst_stretch_config", "crash_messages")}
+    long = ("worst_stretch_config", "worst_past_stop_config", "crash_messages", "abnormal_episodes")
+    summary = {k: v for k, v in data.items() if k not in long}
     print(json.dumps(summary, indent=2), file=sys.stderr if args.json == "-" else sys.stdout)
     _write_json(data, args.json)
     return 1 if data["crashes"] or data["nan_steps"] or data["endings"].get("unstable") else 0

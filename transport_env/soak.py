@@ -47,6 +47,7 @@ class SoakResult:
     max_grasp_stretch_mm: float = 0.0
     max_arm_past_stop_deg: float = 0.0
     worst_stretch_config: dict | None = None
+    worst_past_stop_config: dict | None = None
     abnormal_episodes: list[dict] = field(default_factory=list)
     robots_seen: list[int] = field(default_factory=list)
     shapes_seen: dict[str, int] = field(default_factory=dict)
@@ -210,9 +211,11 @@ class _Episode:
                 stretch = 1e3 * float(phys.grasp_residuals().max())
                 if stretch > result.max_grasp_stretch_mm:
                     result.max_grasp_stretch_mm = stretch
-                    result.worst_stretch_config = {"pattern": actions.pattern, **config.to_dict()}
+                    result.worst_stretch_config = self.where()
                 past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
-                result.max_arm_past_stop_deg = max(result.max_arm_past_stop_deg, past)
+                if past > result.max_arm_past_stop_deg:
+                    result.max_arm_past_stop_deg = past
+                    result.worst_past_stop_config = self.where()
                 if any(term.values()):
                     self.ending = env.termination_reason
                     self.max_abs_qvel = float(np.abs(phys.data.qvel).max())
@@ -226,6 +229,11 @@ class _Episode:
             if len(result.crash_messages) < MAX_KEPT:
                 result.crash_messages.append(self.message)
         result.nan_steps += self.nan_steps
+
+    def where(self) -> dict:
+        """The pattern, seeds and config of this episode (a worst case's provenance)."""
+        return {"pattern": self.actions.pattern, "env_seed": self.env_seed, "action_seed": self.action_seed,
+                "step": self.steps, **self.env.config.to_dict()}
 
     def record(self) -> dict:
         """What ``replay_episode`` needs, and what was seen."""
@@ -276,7 +284,9 @@ def merge(parts: list[dict]) -> dict:
         if part["max_grasp_stretch_mm"] >= out["max_grasp_stretch_mm"]:
             out["max_grasp_stretch_mm"] = part["max_grasp_stretch_mm"]
             out["worst_stretch_config"] = part["worst_stretch_config"]
-        out["max_arm_past_stop_deg"] = max(out["max_arm_past_stop_deg"], part["max_arm_past_stop_deg"])
+        if part["max_arm_past_stop_deg"] >= out["max_arm_past_stop_deg"]:
+            out["max_arm_past_stop_deg"] = part["max_arm_past_stop_deg"]
+            out["worst_past_stop_config"] = part.get("worst_past_stop_config")  # older soaks kept none
     out["endings"] = dict(sorted(out["endings"].items()))
     out["steps_per_s"] = out["steps"] / out["wall_s"] if out["wall_s"] else 0.0
     out["complete"] = all(p["complete"] for p in parts)
@@ -304,7 +314,9 @@ def markdown(data: dict) -> str:
         ("`unstable` endings", str(data["endings"].get("unstable", 0))),
         ("worst grasp stretch",
          f"{data['max_grasp_stretch_mm']:.3f} mm" + _where(data["worst_stretch_config"])),
-        ("worst arm past `robot.arm_limit_deg`", f"{data['max_arm_past_stop_deg']:.3f} deg"),
+        ("worst arm past `robot.arm_limit_deg`",
+         f"{data['max_arm_past_stop_deg']:.3f} deg" + _where(data.get("worst_past_stop_config"))),
+        ("abnormal episodes (first 20, for `replay_episode`)", _abnormal(data.get("abnormal_episodes", []))),
         ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
         ("payload shapes (episodes)", shapes),
         ("throughput", f"{data['steps_per_s']:.0f} env steps/s per process ({data['wall_s'] / 3600:.2f} "
@@ -312,6 +324,15 @@ def markdown(data: dict) -> str:
     ]
     lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
+
+
+def _abnormal(kept: list[dict]) -> str:
+    if not kept:
+        return "none"
+    return "<br>".join(
+        f"{e['ending']} at step {e['step']}{_where({'pattern': e['pattern'], **e['config']})}, "
+        + (f"`{e['message']}`" if e["message"] else
+           f"max abs qvel {e['max_abs_qvel']:.1f}, {e['bad_qacc_warnings']} `mjWARN_BADQACC`") for e in kept)
 
 
 def _where(config: dict | None) -> str:
