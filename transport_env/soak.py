@@ -53,6 +53,8 @@ class SoakResult:
     shapes_seen: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     steps_per_s: float = 0.0
+    cpu_s: float = 0.0
+    """CPU time of the soak process: on a shared machine wall time also counts the waits."""
     complete: bool = False
     command: str = ""
 
@@ -137,7 +139,7 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
     shapes: Counter[str] = Counter()
     seen: set[int] = set()
     bar = tqdm(total=steps, unit="step", desc="soak", disable=not progress, smoothing=0.05)
-    start = time.perf_counter()
+    start = time.perf_counter(), time.process_time()
     while result.steps < steps:
         n = None if robots is None else robots[result.episodes % len(robots)]
         config = soak_config(rng, n)
@@ -258,8 +260,10 @@ def replay_episode(record: dict, visit: Callable[[TransportEnv, int], None] | No
     return result
 
 
-def _tally(result: SoakResult, start: float, endings: Counter, shapes: Counter, seen: set[int]) -> None:
-    result.wall_s = time.perf_counter() - start
+def _tally(result: SoakResult, start: tuple[float, float], endings: Counter, shapes: Counter,
+           seen: set[int]) -> None:
+    result.wall_s = time.perf_counter() - start[0]
+    result.cpu_s = time.process_time() - start[1]
     result.steps_per_s = result.steps / result.wall_s
     result.endings = dict(sorted(endings.items()))
     result.shapes_seen = dict(sorted(shapes.items()))
@@ -274,6 +278,7 @@ def merge(parts: list[dict]) -> dict:
     for part in parts:
         for key in ("steps", "episodes", "refused_configs", "crashes", "nan_steps", "wall_s"):
             out[key] += part[key]
+        out["cpu_s"] += part.get("cpu_s", 0.0)  # older soaks did not measure it
         for name, count in part["endings"].items():
             out["endings"][name] = out["endings"].get(name, 0) + count
         for name, count in part["shapes_seen"].items():
@@ -320,7 +325,8 @@ def markdown(data: dict) -> str:
         ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
         ("payload shapes (episodes)", shapes),
         ("throughput", f"{data['steps_per_s']:.0f} env steps/s per process ({data['wall_s'] / 3600:.2f} "
-                       "process-hours)"),
+                       "process-hours)" + (f", {data['steps'] / data['cpu_s']:.0f} per CPU-second"
+                                           if data.get("cpu_s") else "")),
     ]
     lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
