@@ -201,14 +201,15 @@ def cmd_soak(args: argparse.Namespace) -> int:
         data = merge([json.loads(Path(p).read_text()) for p in args.merge])
     else:
         command = (f"transport soak --steps {args.steps} --seed {args.seed}"
-                   + (" --adversarial" if args.adversarial else "") + f" --json {args.json}")
+                   + (" --adversarial" if args.adversarial else "")
+                   + (f" --pattern {args.pattern}" if args.pattern else "") + f" --json {args.json}")
 
         def save(partial) -> None:
             if args.json != "-":
                 _write_json({**partial.as_dict(), "command": command}, args.json)
 
         result = run_soak(args.steps, seed=args.seed, adversarial=args.adversarial,
-                          progress=not args.no_progress, checkpoint=save)
+                          progress=not args.no_progress, checkpoint=save, pattern=args.pattern)
         result.command = command
         data = result.as_dict()
     long = ("worst_stretch_config", "worst_past_stop_config", "crash_messages", "abnormal_episodes")
@@ -308,6 +309,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
     p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
                    "alike, square waves, arms held at a stop, out-of-range commands")
+    p.add_argument("--pattern", help="every episode in this one of transport_env.soak.ADVERSARIAL_PATTERNS "
+                   "(random, common, square, ...; the same configs as without it)")
     p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default); "
                    "rewritten every 20000 steps with complete: false until the soak ends")
     p.add_argument("--merge", nargs="+", metavar="JSON", help="instead of soaking, merge the JSON of soaks "

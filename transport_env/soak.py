@@ -92,9 +92,11 @@ def soak_config(rng: np.random.Generator, n: int | None = None) -> TransportConf
 class _Actions:
     """Full-torque commands of one episode, in one of ``ADVERSARIAL_PATTERNS``."""
 
-    def __init__(self, rng: np.random.Generator, n: int, adversarial: bool):
+    def __init__(self, rng: np.random.Generator, n: int, adversarial: bool, pattern: str | None = None):
         self.rng, self.n = rng, n
         self.pattern = str(rng.choice(ADVERSARIAL_PATTERNS)) if adversarial else "random"
+        if pattern is not None:  # drawn all the same, so a forced pattern sees the same episodes
+            self.pattern = pattern
         self.period = int(rng.integers(1, 60))  # control steps per half-wave / hold
         self.held = self._signs()
 
@@ -121,18 +123,21 @@ class _Actions:
 
 def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple[int, ...] | None = None,
              progress: bool = True, checkpoint: Callable[[SoakResult], None] | None = None,
-             checkpoint_every: int = 20_000) -> SoakResult:
+             checkpoint_every: int = 20_000, pattern: str | None = None) -> SoakResult:
     """Step random episodes until ``steps`` env steps are done.
 
     ``robots``: cycle through these N values instead of drawing N at random (tests use it
-    to cover given sizes). ``checkpoint`` is called with the result so far (``complete``
-    False) about every ``checkpoint_every`` steps, at the end of an episode, so a long
-    soak that is stopped keeps what it saw. An episode that ends ``unstable``, crashes or
-    sees a NaN is kept in ``abnormal_episodes`` (the first ``MAX_KEPT``), with what
-    ``replay_episode`` needs to run it again.
+    to cover given sizes). ``pattern``: every episode in this one of ``ADVERSARIAL_PATTERNS``
+    (the configs and seeds are those of the same soak without it). ``checkpoint`` is called
+    with the result so far (``complete`` False) about every ``checkpoint_every`` steps, at
+    the end of an episode, so a long soak that is stopped keeps what it saw. An episode
+    that ends ``unstable``, crashes or sees a NaN is kept in ``abnormal_episodes`` (the
+    first ``MAX_KEPT``), with what ``replay_episode`` needs to run it again.
     """
     from tqdm import tqdm
 
+    if pattern is not None and pattern not in ADVERSARIAL_PATTERNS:
+        raise ConfigError(f"pattern must be one of {', '.join(ADVERSARIAL_PATTERNS)}, got {pattern!r}")
     rng = np.random.default_rng(seed)
     result = SoakResult()
     endings: Counter[str] = Counter()
@@ -152,7 +157,7 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
             continue
         seen.add(config.n_robots)
         shapes[config.payload_shape] += 1
-        episode = _Episode(env, env_seed, action_seed, adversarial)
+        episode = _Episode(env, env_seed, action_seed, adversarial, pattern)
         episode.run(steps - result.steps, result)
         result.steps += episode.steps
         endings[episode.ending] += 1
@@ -179,9 +184,10 @@ class _Episode:
     """One soak episode: full-torque commands into ``env`` from its reset, checking every
     step (NaN in observations, reward and ``state()``; grasp stretch; arm past its stop)."""
 
-    def __init__(self, env: TransportEnv, env_seed: int, action_seed: int, adversarial: bool):
+    def __init__(self, env: TransportEnv, env_seed: int, action_seed: int, adversarial: bool,
+                 pattern: str | None = None):
         self.env, self.env_seed, self.action_seed, self.adversarial = env, env_seed, action_seed, adversarial
-        self.actions = _Actions(np.random.default_rng(action_seed), env.config.n_robots, adversarial)
+        self.actions = _Actions(np.random.default_rng(action_seed), env.config.n_robots, adversarial, pattern)
         self.steps = self.nan_steps = 0
         self.ending = "truncated"
         self.message = ""
@@ -251,7 +257,8 @@ def replay_episode(record: dict, visit: Callable[[TransportEnv, int], None] | No
     called after each step), with the soak's checks; its ending is the one key of
     ``endings``."""
     env = TransportEnv(TransportConfig.from_dict(record["config"]))
-    episode = _Episode(env, record["env_seed"], record["action_seed"], record["adversarial"])
+    episode = _Episode(env, record["env_seed"], record["action_seed"], record["adversarial"],
+                       record["pattern"])
     result = SoakResult()
     episode.run(record["step"], result, visit)
     result.steps, result.episodes, result.endings = episode.steps, 1, {episode.ending: 1}
