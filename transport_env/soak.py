@@ -342,10 +342,15 @@ def markdown(data: dict) -> str:
 def _abnormal(kept: list[dict]) -> str:
     if not kept:
         return "none"
-    return "<br>".join(
-        f"{e['ending']} at step {e['step']}{_where({'pattern': e['pattern'], **e['config']})}, "
-        + (f"`{e['message']}`" if e["message"] else
-           f"max abs qvel {e['max_abs_qvel']:.1f}, {e['bad_qacc_warnings']} `mjWARN_BADQACC`") for e in kept)
+    lines = []
+    for e in kept:
+        c = e["config"]
+        seen = (f"`{e['message']}`" if e["message"] else f"max abs qvel {e['max_abs_qvel']:.1f}, "
+                f"BADQACC {e['bad_qacc_warnings']}, NaN steps {e['nan_steps']}")
+        lines.append(f"{e['ending']} at step {e['step']}: `{e['pattern']}`, N = {c['n_robots']}, "
+                     f"{c['payload_shape']}, {c['payload_mass']:.2f} kg, "
+                     f"C_rr {c['robot']['wheel_rolling_resistance']:.2f}; {seen}")
+    return "<br>".join(lines)
 
 
 def _where(config: dict | None) -> str:
