@@ -18,6 +18,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
+import mujoco
 import numpy as np
 
 from transport_env.benchmark.scenarios import _random_payload
@@ -46,10 +47,14 @@ class SoakResult:
     max_grasp_stretch_mm: float = 0.0
     max_arm_past_stop_deg: float = 0.0
     worst_stretch_config: dict | None = None
+    worst_past_stop_config: dict | None = None
+    abnormal_episodes: list[dict] = field(default_factory=list)
     robots_seen: list[int] = field(default_factory=list)
     shapes_seen: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     steps_per_s: float = 0.0
+    cpu_s: float = 0.0
+    """CPU time of the soak process: on a shared machine wall time also counts the waits."""
     complete: bool = False
     command: str = ""
 
@@ -87,9 +92,11 @@ def soak_config(rng: np.random.Generator, n: int | None = None) -> TransportConf
 class _Actions:
     """Full-torque commands of one episode, in one of ``ADVERSARIAL_PATTERNS``."""
 
-    def __init__(self, rng: np.random.Generator, n: int, adversarial: bool):
+    def __init__(self, rng: np.random.Generator, n: int, adversarial: bool, pattern: str | None = None):
         self.rng, self.n = rng, n
         self.pattern = str(rng.choice(ADVERSARIAL_PATTERNS)) if adversarial else "random"
+        if pattern is not None:  # drawn all the same, so a forced pattern sees the same episodes
+            self.pattern = pattern
         self.period = int(rng.integers(1, 60))  # control steps per half-wave / hold
         self.held = self._signs()
 
@@ -116,69 +123,51 @@ class _Actions:
 
 def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple[int, ...] | None = None,
              progress: bool = True, checkpoint: Callable[[SoakResult], None] | None = None,
-             checkpoint_every: int = 20_000) -> SoakResult:
+             checkpoint_every: int = 20_000, pattern: str | None = None) -> SoakResult:
     """Step random episodes until ``steps`` env steps are done.
 
     ``robots``: cycle through these N values instead of drawing N at random (tests use it
-    to cover given sizes). ``checkpoint`` is called with the result so far (``complete``
-    False) about every ``checkpoint_every`` steps, at the end of an episode, so a long
-    soak that is stopped keeps what it saw.
+    to cover given sizes). ``pattern``: every episode in this one of ``ADVERSARIAL_PATTERNS``
+    (the configs and seeds are those of the same soak without it). ``checkpoint`` is called
+    with the result so far (``complete`` False) about every ``checkpoint_every`` steps, at
+    the end of an episode, so a long soak that is stopped keeps what it saw. An episode
+    that ends ``unstable``, crashes or sees a NaN is kept in ``abnormal_episodes`` (the
+    first ``MAX_KEPT``), with what ``replay_episode`` needs to run it again.
     """
     from tqdm import tqdm
 
+    if pattern is not None and pattern not in ADVERSARIAL_PATTERNS:
+        raise ConfigError(f"pattern must be one of {', '.join(ADVERSARIAL_PATTERNS)}, got {pattern!r}")
     rng = np.random.default_rng(seed)
     result = SoakResult()
     endings: Counter[str] = Counter()
     shapes: Counter[str] = Counter()
     seen: set[int] = set()
     bar = tqdm(total=steps, unit="step", desc="soak", disable=not progress, smoothing=0.05)
-    start = time.perf_counter()
+    start = time.perf_counter(), time.process_time()
     while result.steps < steps:
         n = None if robots is None else robots[result.episodes % len(robots)]
+        config = soak_config(rng, n)
+        # Seeds of their own, so that one episode can be replayed without the rest.
+        env_seed, action_seed = (int(x) for x in rng.integers(2**31, size=2))
         try:
-            config = soak_config(rng, n)
             env = TransportEnv(config)
-            env.reset(seed=int(rng.integers(2**31)))
         except ConfigError:
             result.refused_configs += 1  # e.g. a random layout with no room: refused by name
             continue
         seen.add(config.n_robots)
         shapes[config.payload_shape] += 1
-        actions = _Actions(rng, config.n_robots, adversarial)
-        limit = config.robot.arm_limit
-        agents = list(env.possible_agents)
-        k, ending = 0, "truncated"
-        try:
-            while env.agents and result.steps < steps:
-                act = actions(k)
-                obs, rew, term, trunc, info = env.step(dict(zip(agents, act, strict=True)))
-                k += 1
-                result.steps += 1
-                if not (np.isfinite(np.stack(list(obs.values()))).all()
-                        and math.isfinite(rew[agents[0]]) and np.isfinite(env.state()).all()):
-                    result.nan_steps += 1
-                phys = env.physics
-                stretch = 1e3 * float(phys.grasp_residuals().max())
-                if stretch > result.max_grasp_stretch_mm:
-                    result.max_grasp_stretch_mm = stretch
-                    result.worst_stretch_config = {"pattern": actions.pattern, **config.to_dict()}
-                past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
-                result.max_arm_past_stop_deg = max(result.max_arm_past_stop_deg, past)
-                if any(term.values()):
-                    ending = env.termination_reason
-            if env.agents:
-                ending = "cut_short"  # the step budget ran out mid-episode
-        except Exception as exc:  # noqa: BLE001 - a soak counts crashes instead of stopping
-            result.crashes += 1
-            ending = "crash"
-            if len(result.crash_messages) < 20:
-                result.crash_messages.append("".join(traceback.format_exception_only(exc)).strip())
-        endings[ending] += 1
+        episode = _Episode(env, env_seed, action_seed, adversarial, pattern)
+        episode.run(steps - result.steps, result)
+        result.steps += episode.steps
+        endings[episode.ending] += 1
+        if episode.abnormal and len(result.abnormal_episodes) < MAX_KEPT:
+            result.abnormal_episodes.append(episode.record())
         result.episodes += 1
-        bar.update(k)
+        bar.update(episode.steps)
         bar.set_postfix(episodes=result.episodes, refused=result.refused_configs, **dict(endings))
         _tally(result, start, endings, shapes, seen)
-        crossed = result.steps // checkpoint_every > (result.steps - k) // checkpoint_every
+        crossed = result.steps // checkpoint_every > (result.steps - episode.steps) // checkpoint_every
         if checkpoint is not None and crossed:
             checkpoint(result)
     bar.close()
@@ -187,8 +176,101 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
     return result
 
 
-def _tally(result: SoakResult, start: float, endings: Counter, shapes: Counter, seen: set[int]) -> None:
-    result.wall_s = time.perf_counter() - start
+MAX_KEPT = 20
+"""Abnormal episodes (and crash messages) kept in a soak result; all are counted."""
+
+
+class _Episode:
+    """One soak episode: full-torque commands into ``env`` from its reset, checking every
+    step (NaN in observations, reward and ``state()``; grasp stretch; arm past its stop)."""
+
+    def __init__(self, env: TransportEnv, env_seed: int, action_seed: int, adversarial: bool,
+                 pattern: str | None = None):
+        self.env, self.env_seed, self.action_seed, self.adversarial = env, env_seed, action_seed, adversarial
+        self.actions = _Actions(np.random.default_rng(action_seed), env.config.n_robots, adversarial, pattern)
+        self.steps = self.nan_steps = 0
+        self.ending = "truncated"
+        self.message = ""
+        self.max_abs_qvel = 0.0
+        self.bad_qacc_warnings = 0
+
+    @property
+    def abnormal(self) -> bool:
+        return self.ending in ("unstable", "crash") or self.nan_steps > 0
+
+    def run(self, budget: int, result: SoakResult,
+            visit: Callable[[TransportEnv, int], None] | None = None) -> None:
+        """Step until the episode ends or ``budget`` steps are done, folding the checks into
+        ``result`` (worsts, NaN steps, crashes); ``visit(env, k)`` after step k."""
+        env, config, actions = self.env, self.env.config, self.actions
+        limit = config.robot.arm_limit
+        try:
+            env.reset(seed=self.env_seed)
+            agents = list(env.possible_agents)
+            phys = env.physics
+            while env.agents and self.steps < budget:
+                obs, rew, term, trunc, info = env.step(dict(zip(agents, actions(self.steps), strict=True)))
+                self.steps += 1
+                if visit is not None:
+                    visit(env, self.steps)
+                if not (np.isfinite(np.stack(list(obs.values()))).all()
+                        and math.isfinite(rew[agents[0]]) and np.isfinite(env.state()).all()):
+                    self.nan_steps += 1
+                stretch = 1e3 * float(phys.grasp_residuals().max())
+                if stretch > result.max_grasp_stretch_mm:
+                    result.max_grasp_stretch_mm = stretch
+                    result.worst_stretch_config = self.where()
+                past = math.degrees(float(np.abs(phys.data.qpos[phys.arm_qpos]).max()) - limit)
+                if past > result.max_arm_past_stop_deg:
+                    result.max_arm_past_stop_deg = past
+                    result.worst_past_stop_config = self.where()
+                if any(term.values()):
+                    self.ending = env.termination_reason
+                    self.max_abs_qvel = float(np.abs(phys.data.qvel).max())
+                    self.bad_qacc_warnings = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+            if env.agents:
+                self.ending = "cut_short"  # the step budget ran out mid-episode
+        except Exception as exc:  # noqa: BLE001 - a soak counts crashes instead of stopping
+            result.crashes += 1
+            self.ending = "crash"
+            self.message = "".join(traceback.format_exception_only(exc)).strip()
+            if len(result.crash_messages) < MAX_KEPT:
+                result.crash_messages.append(self.message)
+        result.nan_steps += self.nan_steps
+
+    def where(self) -> dict:
+        """The pattern, seeds and config of this episode (a worst case's provenance)."""
+        return {"pattern": self.actions.pattern, "env_seed": self.env_seed, "action_seed": self.action_seed,
+                "step": self.steps, **self.env.config.to_dict()}
+
+    def record(self) -> dict:
+        """What ``replay_episode`` needs, and what was seen."""
+        return {"ending": self.ending, "step": self.steps, "nan_steps": self.nan_steps,
+                "max_abs_qvel": self.max_abs_qvel, "bad_qacc_warnings": self.bad_qacc_warnings,
+                "message": self.message, "pattern": self.actions.pattern,
+                "env_seed": self.env_seed, "action_seed": self.action_seed, "adversarial": self.adversarial,
+                "config": self.env.config.to_dict()}
+
+
+def replay_episode(record: dict, visit: Callable[[TransportEnv, int], None] | None = None) -> SoakResult:
+    """Run one kept episode of ``SoakResult.abnormal_episodes`` again (``visit(env, k)`` is
+    called after each step), with the soak's checks; its ending is the one key of
+    ``endings``."""
+    env = TransportEnv(TransportConfig.from_dict(record["config"]))
+    episode = _Episode(env, record["env_seed"], record["action_seed"], record["adversarial"],
+                       record["pattern"])
+    result = SoakResult()
+    episode.run(record["step"], result, visit)
+    result.steps, result.episodes, result.endings = episode.steps, 1, {episode.ending: 1}
+    if episode.abnormal:
+        result.abnormal_episodes.append(episode.record())
+    return result
+
+
+def _tally(result: SoakResult, start: tuple[float, float], endings: Counter, shapes: Counter,
+           seen: set[int]) -> None:
+    result.wall_s = time.perf_counter() - start[0]
+    result.cpu_s = time.process_time() - start[1]
     result.steps_per_s = result.steps / result.wall_s
     result.endings = dict(sorted(endings.items()))
     result.shapes_seen = dict(sorted(shapes.items()))
@@ -203,16 +285,20 @@ def merge(parts: list[dict]) -> dict:
     for part in parts:
         for key in ("steps", "episodes", "refused_configs", "crashes", "nan_steps", "wall_s"):
             out[key] += part[key]
+        out["cpu_s"] += part.get("cpu_s", 0.0)  # older soaks did not measure it
         for name, count in part["endings"].items():
             out["endings"][name] = out["endings"].get(name, 0) + count
         for name, count in part["shapes_seen"].items():
             out["shapes_seen"][name] = out["shapes_seen"].get(name, 0) + count
         out["crash_messages"] += part["crash_messages"]
+        out["abnormal_episodes"] += part.get("abnormal_episodes", [])  # older soaks kept none
         out["robots_seen"] = sorted(set(out["robots_seen"]) | set(part["robots_seen"]))
         if part["max_grasp_stretch_mm"] >= out["max_grasp_stretch_mm"]:
             out["max_grasp_stretch_mm"] = part["max_grasp_stretch_mm"]
             out["worst_stretch_config"] = part["worst_stretch_config"]
-        out["max_arm_past_stop_deg"] = max(out["max_arm_past_stop_deg"], part["max_arm_past_stop_deg"])
+        if part["max_arm_past_stop_deg"] >= out["max_arm_past_stop_deg"]:
+            out["max_arm_past_stop_deg"] = part["max_arm_past_stop_deg"]
+            out["worst_past_stop_config"] = part.get("worst_past_stop_config")  # older soaks kept none
     out["endings"] = dict(sorted(out["endings"].items()))
     out["steps_per_s"] = out["steps"] / out["wall_s"] if out["wall_s"] else 0.0
     out["complete"] = all(p["complete"] for p in parts)
@@ -240,14 +326,31 @@ def markdown(data: dict) -> str:
         ("`unstable` endings", str(data["endings"].get("unstable", 0))),
         ("worst grasp stretch",
          f"{data['max_grasp_stretch_mm']:.3f} mm" + _where(data["worst_stretch_config"])),
-        ("worst arm past `robot.arm_limit_deg`", f"{data['max_arm_past_stop_deg']:.3f} deg"),
+        ("worst arm past `robot.arm_limit_deg`",
+         f"{data['max_arm_past_stop_deg']:.3f} deg" + _where(data.get("worst_past_stop_config"))),
+        ("abnormal episodes (first 20, for `replay_episode`)", _abnormal(data.get("abnormal_episodes", []))),
         ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
         ("payload shapes (episodes)", shapes),
         ("throughput", f"{data['steps_per_s']:.0f} env steps/s per process ({data['wall_s'] / 3600:.2f} "
-                       "process-hours)"),
+                       "process-hours)" + (f", {data['steps'] / data['cpu_s']:.0f} per CPU-second"
+                                           if data.get("cpu_s") else "")),
     ]
     lines = ["| quantity | value |", "|---|---|"] + [f"| {k} | {v} |" for k, v in rows]
     return "\n".join(lines)
+
+
+def _abnormal(kept: list[dict]) -> str:
+    if not kept:
+        return "none"
+    lines = []
+    for e in kept:
+        c = e["config"]
+        seen = (f"`{e['message']}`" if e["message"] else f"max abs qvel {e['max_abs_qvel']:.1f}, "
+                f"BADQACC {e['bad_qacc_warnings']}, NaN steps {e['nan_steps']}")
+        lines.append(f"{e['ending']} at step {e['step']}: `{e['pattern']}`, N = {c['n_robots']}, "
+                     f"{c['payload_shape']}, {c['payload_mass']:.2f} kg, "
+                     f"C_rr {c['robot']['wheel_rolling_resistance']:.2f}; {seen}")
+    return "<br>".join(lines)
 
 
 def _where(config: dict | None) -> str:
