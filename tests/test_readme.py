@@ -32,7 +32,9 @@ def _first_table(markdown: str) -> str:
 
 
 def _commands_and_tables(page: Path) -> list[tuple[str, str]]:
-    return re.findall(r"^(transport (?:compare|report) .*--out (results/\S+))$", page.read_text(), flags=re.M)
+    # --out may be followed by more options (report puts --scenarios after it).
+    return re.findall(r"^(transport (?:compare|report) .*?--out (results/\S+)(?: .*)?)$", page.read_text(),
+                      flags=re.M)
 
 
 def _check_tables(page: Path) -> int:
