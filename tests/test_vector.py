@@ -176,3 +176,24 @@ def test_vector_matches_serial_when_grasps_are_released_and_the_payload_is_groun
     assert ended_at[2] is None and contact_steps[2] == 0
     assert grounded_code not in info["termination_code"][2:]
     print(f"end={end}: ended at steps {ended_at}, steps in contact {contact_steps}")
+
+
+def test_copies_with_different_reward_weights_match_their_serial_twins():
+    """Copies whose configs differ in ``RewardWeights`` take the per-copy weights path
+    (arrays of every field): each copy's reward is still its serial twin's."""
+    from transport_env.config import RewardWeights
+
+    def scenario(seed):
+        return TransportConfig(n_robots=2, duration_s=0.2, reward=RewardWeights(effort=0.01 * (seed % 7)))
+
+    batch = TransportBatch(scenario, n_robots=2, num_envs=4, nthread=1)
+    batch.reset(seed=0)
+    assert len({c.reward.effort for c in batch.configs}) > 1  # the mixed path, not the shared one
+    twins = [serial_twin(batch, k) for k in range(4)]
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        actions = rng.uniform(-1, 1, (4, 2, 3))
+        _, reward, _, _, _ = batch.step(actions)
+        for k, env in enumerate(twins):
+            _, s_rew, _, _, _ = env.step(dict(zip(env.possible_agents, actions[k], strict=True)))
+            assert abs(reward[k] - s_rew[env.possible_agents[0]]) <= TOLERANCE

@@ -115,7 +115,7 @@ def reward_terms(
     else:
         rate = np.square(actions - previous_actions).sum(axis=(-2, -1)) / per_team
     if grasp_share is None:
-        if weights.grasp_force:
+        if np.any(weights.grasp_force):  # an array when copies of a batch differ in weights
             raise ConfigError("reward.grasp_force > 0 needs the grasp forces, which this caller "
                               "does not provide (the vector env cannot read them)")
         squeeze = np.zeros(np.shape(along))

@@ -51,6 +51,7 @@ N with different ``frame_skip``.
 from __future__ import annotations
 
 import copy as _copy
+import dataclasses
 import math
 import os
 from collections.abc import Callable
@@ -65,7 +66,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from transport_env import task
-from transport_env.config import TransportConfig
+from transport_env.config import RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.errors import ActionError, ConfigError
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
@@ -83,8 +84,8 @@ MAX_DRAWS = 100_000
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 _UNSTABLE = 1 + task.TERMINATION_REASONS.index(task.UNSTABLE)
-_WEIGHT_FIELDS = ("speed", "direction", "yaw_rate", "effort", "action_rate", "arm_limit", "speed_scale",
-                  "arm_margin", "progress_saturation")
+_WEIGHT_FIELDS = tuple(f.name for f in dataclasses.fields(RewardWeights))
+"""Every ``RewardWeights`` field, so a field added there reaches copies with mixed weights."""
 
 
 def episode_seed(copy_seed: int, episode: int) -> int:
