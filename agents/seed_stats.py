@@ -29,8 +29,8 @@ from transport_env.errors import ConfigError
 
 CONFIDENCE = 0.95
 BOOTSTRAP_REPS = 20_000
-"""Resamples per interval; the interval ends move by < 0.5 percentage points between
-random states at this count."""
+"""Resamples per interval. On ``paper``'s three-seed matrix, four random states gave the same
+success interval and median-error ends within 5e-7 at this count."""
 
 
 @dataclass(frozen=True)
@@ -39,8 +39,9 @@ class Interval:
     low: float
     high: float
 
-    def format(self, fmt: str) -> str:
-        return f"{fmt.format(self.value)} [{fmt.format(self.low)}, {fmt.format(self.high)}]"
+    def format(self, fmt: str, scale: float = 1.0) -> str:
+        value, low, high = (fmt.format(scale * x) for x in (self.value, self.low, self.high))
+        return f"{value} [{low}, {high}]"
 
 
 def read_suite(path: Path) -> dict[str, dict[int, dict[str, str]]]:
@@ -68,11 +69,12 @@ def _value(text: str) -> float:
 
 
 def interval(scores: np.ndarray, statistic, seed: int = 0) -> Interval:
-    # rliable hands arch a RandomState, which arch 7 deprecates in favour of a Generator.
-    warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
-    point, bounds = rly.get_interval_estimates(
-        {"x": scores}, lambda x: np.array([statistic(x)]), task_bootstrap=True, reps=BOOTSTRAP_REPS,
-        confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
+    with warnings.catch_warnings():
+        # rliable hands arch a RandomState, which arch 7 deprecates in favour of a Generator.
+        warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
+        point, bounds = rly.get_interval_estimates(
+            {"x": scores}, lambda x: np.array([statistic(x)]), task_bootstrap=True, reps=BOOTSTRAP_REPS,
+            confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
     return Interval(float(point["x"][0]), float(bounds["x"][0, 0]), float(bounds["x"][1, 0]))
 
 
@@ -86,7 +88,9 @@ def suite_table(rows: dict[str, dict[int, dict[str, str]]], groups: dict[str, li
         mean = score_matrix(rows, specs, "mean_grasp_force_N")
         lines.append(f"| {name} | {len(specs)} | {success.shape[1]} | "
                      f"{interval(success, np.mean).format('{:.0%}')} | "
-                     f"{interval(error, np.median).format('{:.2%}')} | "
+                     # 3 significant digits: converged errors are 1e-5-1e-3, which a fixed
+                     # number of decimals would print as equal.
+                     f"{interval(error, np.median).format('{:.3g}%', scale=100.0)} | "
                      f"{interval(peak, np.median).format('{:.2f}')} | "
                      f"{interval(mean, np.median).format('{:.2f}')} |")
     return "\n".join(lines) + "\n"
