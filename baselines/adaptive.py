@@ -113,6 +113,8 @@ _GAIN_ALIASES = {"Gamma": "adaptation_gain", "gamma": "adaptation_rate"}
 """The names these ``Gains`` fields had before, still accepted by ``for_env``."""
 
 _I = OBS_INDEX
+_Q_DOT_COLUMNS = [_I["forward_speed"], _I["yaw_rate"], _I["arm_rate"]]
+"""Observation columns of ``q_dot = [xi_dot, theta_dot, phi_dot]``."""
 
 
 REPLAN_PERSIST_STEPS = 3
@@ -128,7 +130,7 @@ def _relative_heading(obs: np.ndarray) -> np.ndarray:
 
 def _remainder(x: np.ndarray) -> np.ndarray:
     """``math.remainder(x, tau)`` elementwise: x wrapped to [-pi, pi], ties to even."""
-    return x - math.tau * np.round(x / math.tau)
+    return x - math.tau * np.rint(x / math.tau)
 
 
 class AdaptiveController:
@@ -193,6 +195,7 @@ class AdaptiveController:
             rate = np.broadcast_to(np.asarray(self.gains.adaptation_rate, dtype=float), (p,))
             gain = rate * nominal_params**2
         self.adaptation_gain = gain if adapt else np.zeros(p)
+        self._minus_K, self._minus_adaptation_gain = -self.K, -self.adaptation_gain
         self.bounds = None
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
@@ -268,23 +271,28 @@ class AdaptiveController:
         if len(rows) > len(self._known):
             self._resize(len(rows))
         obs = np.asarray([observations[a] for a in agents], dtype=float)
-        u = self.act_rows(obs, np.fromiter((rows[a] for a in agents), dtype=np.int64, count=len(agents)))
+        index = [rows[a] for a in agents]
+        # A team acting in its usual order is rows 0 .. M-1: a slice, so that the state
+        # arrays are read as views and written without a gather.
+        u = self.act_rows(obs, slice(0, len(index)) if index == list(range(len(index))) else np.array(index))
         self._last_agents = agents
         return dict(zip(agents, u.astype(np.float32), strict=True))
 
-    def act_rows(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-        """Actions (M, 3) for the robots in ``rows`` (default: rows 0 .. M-1) from their
-        observations (M, 7): the array form of ``act``, for a batch of robots of many
-        copies (``transport_env.vector``). A row seen for the first time (or again after
-        ``forget``) starts as at ``reset``."""
+    def act_rows(self, obs: np.ndarray, rows: np.ndarray | slice | None = None) -> np.ndarray:
+        """Actions (M, 3) for the robots in ``rows`` (an index array or slice; default:
+        rows 0 .. M-1) from their observations (M, 7): the array form of ``act``, for a
+        batch of robots of many copies (``transport_env.vector``). A row seen for the
+        first time (or again after ``forget``) starts as at ``reset``."""
         obs = np.asarray(obs, dtype=float)
         if rows is None:
-            rows = np.arange(len(obs))
             if len(obs) > len(self._known):
                 self._resize(len(obs))
+            rows = slice(0, len(obs))
         known = self._known[rows]
+        old, o = rows, obs
         if not known.all():
-            fresh, o = rows[~known], obs[~known]
+            index = np.arange(len(self._known))[rows]
+            fresh, o = index[~known], obs[~known]
             self._estimate[fresh] = self.initial_estimate
             self._sigma[fresh] = self._role_sign(o)
             self._steps[fresh] = 0
@@ -292,13 +300,14 @@ class AdaptiveController:
             self._heading_est[fresh] = _relative_heading(o)
             self._jump_steps[fresh] = 0
             self._known[fresh] = True
-        if self.replan != "off" and known.any():
-            old, o = rows[known], obs[known]
+            old, o = index[known], obs[known]
+        if self.replan != "off" and len(o):
             moved = self._target_moved(old, o)
             if moved.any():
-                self._sigma[old[moved]] = self._role_sign(o[moved])
+                moved_rows = np.arange(len(self._known))[old][moved]
+                self._sigma[moved_rows] = self._role_sign(o[moved])
                 if self.replan == "restart":
-                    self._steps[old[moved]] = 0
+                    self._steps[moved_rows] = 0
         self._previous[rows] = obs
         u, estimate, log = self._step(obs, self._sigma[rows], self._estimate[rows],
                                        self._steps[rows] * self.dt, self._age[rows])
@@ -358,7 +367,8 @@ class AdaptiveController:
         for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample). (M,) bool."""
         before = self._previous[rows]
         speed_moved = np.abs(now[:, _I["target_speed"]] - before[:, _I["target_speed"]]) > 1e-6
-        turned = 0.5 * (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * self.dt
+        # (a + b) (dt / 2) is 0.5 (a + b) dt to the bit (halving is exact), one product fewer.
+        turned = (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * (0.5 * self.dt)
         predicted = self._heading_est[rows] + turned
         heading = _relative_heading(now)
         innovation = _remainder(heading - predicted)
@@ -366,7 +376,7 @@ class AdaptiveController:
         jumps = np.where(within, 0, self._jump_steps[rows] + 1)
         # An outlier does not move the estimate.
         estimate = np.where(within, predicted + REPLAN_FILTER_GAIN * innovation, predicted)
-        moved = speed_moved | (~within & (jumps >= REPLAN_PERSIST_STEPS))
+        moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
         self._heading_est[rows] = np.where(moved, heading, estimate)
         self._jump_steps[rows] = np.where(moved, 0, jumps)
         return moved
@@ -394,19 +404,20 @@ class AdaptiveController:
         norm = np.hypot(c_th, s_th)  # float32 observations: renormalise
         norm = np.where(norm > 0, norm, 1.0)
         c_th, s_th = c_th / norm, s_th / norm
-        th_d = obs[:, _I["yaw_rate"]]
-        xi_d = obs[:, _I["forward_speed"]]
+        q_dot = obs[:, _Q_DOT_COLUMNS]
+        xi_d, th_d, ph_d = q_dot.T
         phi = obs[:, _I["arm_angle"]]
-        ph_d = obs[:, _I["arm_rate"]]
         v_full = obs[:, _I["target_speed"]]
-        v, v_dot = v_full, np.zeros_like(v_full)
-        if self.ramp_s > 0 and elapsed is not None:
-            x = np.clip(elapsed / self.ramp_s, 0.0, 1.0)
+        v, v_dot = v_full, 0.0  # past the ramp (most steps): exactly what the ramp gives there
+        if self.ramp_s > 0 and elapsed is not None and elapsed.min() < self.ramp_s:
+            x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
             v = v_full * x * x * (3 - 2 * x)  # smoothstep
-            v_dot = v_full * np.where(x < 1, 6 * x * (1 - x) / self.ramp_s, 0.0)
+            v_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on
+        v_h, v_h_dot = v, v_dot
         puller = sigma < 0
-        v_h = np.where(puller, v_full, v)  # pullers turn at the full-speed rate at once
-        v_h_dot = np.where(puller, 0.0, v_dot)
+        if puller.any():
+            v_h = np.where(puller, v_full, v)  # pullers turn at the full-speed rate at once
+            v_h_dot = np.where(puller, 0.0, v_dot)
         c_ph, s_ph = np.cos(phi), np.sin(phi)
         inv = 1.0 / c_ph
         c_thph = c_th * c_ph - s_th * s_ph  # cos(theta + phi)
@@ -415,11 +426,13 @@ class AdaptiveController:
         B = s_th * inv  # sin(theta) / cos(phi)
         A_dot = (-s_thph * (th_d + ph_d) + A * s_ph * ph_d) * inv
         B_dot = (c_th * th_d + B * s_ph * ph_d) * inv
-        zero = np.zeros_like(v)
-        q_dot = np.stack([xi_d, th_d, ph_d], axis=1)
-        q_dot_r = np.stack([v * A, -sigma * v_h * B / self.l, zero], axis=1)
-        q_ddot_r = np.stack([v * A_dot + v_dot * A, -sigma * (v_h * B_dot + v_h_dot * B) / self.l, zero],
-                            axis=1)
+        q_dot_r = np.zeros((len(obs), 3))
+        q_ddot_r = np.zeros((len(obs), 3))
+        q_dot_r[:, 0] = v * A
+        minus_sigma = -sigma
+        q_dot_r[:, 1] = minus_sigma * v_h * B / self.l
+        q_ddot_r[:, 0] = v * A_dot + v_dot * A
+        q_ddot_r[:, 1] = minus_sigma * (v_h * B_dot + v_h_dot * B) / self.l
         return phi, q_dot, q_dot_r, q_ddot_r
 
     def _step(self, obs, sigma, estimate, elapsed, age):
@@ -427,21 +440,20 @@ class AdaptiveController:
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        tau = -self.K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
+        tau = self._minus_K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
         tau_star = motor_torques(tau, self.r, self.b)
-        u = np.clip(tau_star / self.limits, -1.0, 1.0)
-        rate = -self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)
-        if self.adapt_until_s is None:
-            frozen = np.zeros(len(s), dtype=bool)
-        else:
-            frozen = age * self.dt >= self.adapt_until_s - 1e-9
-        if self.freeze_limit is not None:
-            frozen |= np.abs(phi) > self.freeze_limit
+        # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
+        u = np.minimum(np.maximum(tau_star / self.limits, -1.0), 1.0)
+        rate = self._minus_adaptation_gain * np.einsum("nij,ni->nj", Y, s)
+        frozen = (np.zeros(len(s), dtype=bool) if self.freeze_limit is None
+                  else np.abs(phi) > self.freeze_limit)
+        if self.adapt_until_s is not None:
+            frozen |= age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_on_saturation:
-            frozen |= np.any(np.abs(tau_star) >= self.limits, axis=1)
+            frozen |= (np.abs(tau_star) >= self.limits).any(axis=1)
         estimate = estimate + self.dt * np.where(frozen[:, None], 0.0, rate)
         if self.bounds is not None:
-            estimate = np.clip(estimate, *self.bounds)
+            estimate = np.minimum(np.maximum(estimate, self.bounds[0]), self.bounds[1])
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
         return u, estimate, log
 

@@ -206,9 +206,10 @@ def motor_torques(tau_q, wheel_radius: float, half_track: float) -> np.ndarray:
     """``tau* = T^T tau``: [right wheel, left wheel, arm] torques from ``q``-torques."""
     tau_q = np.asarray(tau_q, dtype=float)
     r, b = wheel_radius, half_track
+    forward, turn = 0.5 * r * tau_q[..., 0], 0.5 * r / b * tau_q[..., 1]
     out = np.empty_like(tau_q)
-    out[..., 0] = 0.5 * r * tau_q[..., 0] + 0.5 * r / b * tau_q[..., 1]
-    out[..., 1] = 0.5 * r * tau_q[..., 0] - 0.5 * r / b * tau_q[..., 1]
+    out[..., 0] = forward + turn
+    out[..., 1] = forward - turn
     out[..., 2] = tau_q[..., 2]
     return out
 
@@ -301,7 +302,7 @@ def regressor(phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction=None) -> np.ndarray:
     a1, a2, a3 = q_ddot_r[..., 0], q_ddot_r[..., 1], q_ddot_r[..., 2]
     v1, v23 = q_dot_r[..., 0], q_dot_r[..., 1] + q_dot_r[..., 2]
     a23 = a2 + a3
-    shape = np.broadcast_shapes(phi.shape, xi_d.shape, a1.shape, v1.shape, q_f[..., 0].shape)
+    shape = np.broadcast(phi, xi_d, a1, v1, q_f[..., 0]).shape
     Y = np.zeros((*shape, 3, len(PARAM_NAMES)))
     i = PARAM_INDEX
     Y[..., 0, i["m_t"]] = a1
