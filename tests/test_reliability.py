@@ -20,7 +20,7 @@ import transport_env.cli
 from transport_env import ConfigError, TransportConfig
 from transport_env.benchmark.soak import run_soak
 from transport_env.geometry import plate_inertia
-from transport_env.task import UNSTABLE, termination_name
+from transport_env.task import UNSTABLE, UNSTABLE_SPEED, termination_name
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo.zip"
@@ -147,6 +147,46 @@ def test_a_kept_soak_episode_replays_exactly():
     assert again.endings == {episode.ending: 1} and again.steps == episode.steps > 50
     assert again.max_grasp_stretch_mm == first.max_grasp_stretch_mm > 0
     assert again.max_arm_past_stop_deg == first.max_arm_past_stop_deg
+
+
+def _replay_to_the_end(name: str) -> tuple[dict, float, float]:
+    """A kept v1 soak episode (tests/data) run to its own end: its ending, the fastest
+    wheel spin (rad/s) and the fastest robot yaw rate (rad/s) seen."""
+    from transport_env.benchmark.soak import replay_episode
+
+    record = json.loads((ROOT / "tests" / "data" / name).read_text())
+    record["step"] = 10**6  # past its length: the episode ends by itself
+    peak = {"spin": 0.0, "yaw": 0.0}
+
+    def visit(env, k):
+        phys = env.physics
+        peak["spin"] = max(peak["spin"], float(np.abs(env.data.qvel[phys.wheel_dof]).max()))
+        peak["yaw"] = max(peak["yaw"], float(np.abs(phys.proprioception().yaw_rate).max()))
+
+    result = replay_episode(record, visit)
+    return result.endings, peak["spin"], peak["yaw"]
+
+
+def test_rolling_resistance_cannot_reverse_a_wheel_after_a_landing():
+    """transport_v1 soak episode (N = 16, ``square``, C_rr 0.18): the robots hop, the
+    explicit rolling-resistance moment from the landing loads reversed wheels within a
+    step, and they chattered to 113.9 rad/s, ``unstable`` at step 254. With the moment
+    capped at the one that stops the wheel (v2) it runs to its end, its wheels no faster
+    than those of the episodes without rolling resistance (35.1 rad/s measured)."""
+    endings, spin, _ = _replay_to_the_end("soak_v1_rolling_chatter.json")
+    assert endings == {"truncated": 1}
+    assert spin < UNSTABLE_SPEED
+
+
+def test_a_robot_pirouetting_about_its_grasp_is_not_unstable():
+    """transport_v1 soak episode (N = 25, ``common``, 7.5 kg, no rolling resistance):
+    the arm motors swing the robots round their grasps at up to 10 rad/s, and the floor
+    spins their 3 cm wheels past 50 rad/s (1.5 m/s at the rim). v1 called that
+    ``unstable`` at step 164; it is motion, and v2 compares a wheel's rim speed with
+    ``UNSTABLE_SPEED``."""
+    endings, spin, yaw = _replay_to_the_end("soak_v1_pirouette.json")
+    assert endings == {"truncated": 1}
+    assert spin > UNSTABLE_SPEED and yaw > 8.0  # the v1 criterion would fire; the robots do spin
 
 
 # ----------------------------------------------------------------------- determinism

@@ -399,7 +399,7 @@ class TransportEnv(ParallelEnv):
         proprio = phys.proprioception() if finite else None
         reason = task.termination_reason(
             finite,
-            max_abs_velocity=float(np.abs(phys.data.qvel).max()) if finite else math.inf,
+            peak_speed=float(phys.peak_speed_of(phys.data.qvel)) if finite else math.inf,
             new_bad_acc_warnings=bad_acc - self._bad_acc,
             min_uprightness=float(proprio.uprightness.min()) if finite else -1.0,
             payload_height_drop=phys.payload_drop() if finite else 0.0,

@@ -101,6 +101,15 @@ class TransportPhysics:
         self._wheel_dof_flat = self.wheel_dof.ravel()
         self._wheel_joint_flat = self.wheel_joint.ravel()
         self._wheel_body_flat = self.wheel_body.ravel()
+        # The moment that would stop a wheel spinning at 1 rad/s, on its own inertia about
+        # its axle (the smallest it has: in floor contact the robot's mass adds to it), in
+        # one physics step.
+        self._wheel_stop_moment_per_rate = m.dof_M0[self._wheel_dof_flat] / m.opt.timestep
+        # Wheel spins count as rim speeds in peak_speed_of: a 3 cm wheel under a robot
+        # pirouetting about its grasp spins at 50 rad/s (1.5 m/s at the rim) through its
+        # floor contact, which is motion, not a blow-up.
+        self._speed_scale = np.ones(m.nv)
+        self._speed_scale[self._wheel_dof_flat] = config.robot.wheel_radius
         self._contact_force = np.zeros(6)
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
@@ -229,6 +238,13 @@ class TransportPhysics:
         load = self.wheel_normal_forces().ravel()
         rate = d.qvel[self._wheel_dof_flat]
         moment = -self._rolling_arm * load * np.tanh(rate * self._wheel_radius / ROLLING_RESISTANCE_SPEED)
+        # Applied explicitly, from the loads of the step before, the moment could reverse
+        # a wheel's spin within one step: after a landing (loads 10-100x the static one)
+        # a wheel off the floor then chatters until it spins past task.UNSTABLE_SPEED.
+        # Resistance only ever brings a wheel to rest, so the moment is capped at the one
+        # that stops it in this step (transport_v2).
+        cap = self._wheel_stop_moment_per_rate * np.abs(rate)
+        moment = np.minimum(np.maximum(moment, -cap), cap)
         d.xfrc_applied[self._wheel_body_flat, 3:] = moment[:, None] * d.xaxis[self._wheel_joint_flat]
 
     def wheel_normal_forces(self) -> np.ndarray:
@@ -437,6 +453,11 @@ class TransportPhysics:
             if a >= 0 and b >= 0 and a != b:
                 pairs.add((min(a, b), max(a, b)))
         return sorted(pairs)
+
+    def peak_speed_of(self, qvel: np.ndarray) -> np.ndarray:
+        """The largest ``|qvel|`` entry (..., nv) -> (...), in m/s or rad/s, each wheel's spin
+        taken as its rim speed ``|omega| r``; ``task.UNSTABLE_SPEED`` bounds it."""
+        return (np.abs(qvel) * self._speed_scale).max(axis=-1)
 
     def is_finite(self) -> bool:
         d = self.data

@@ -40,7 +40,8 @@ REWARD_INFO_PREFIX = "reward_"
 """Each reward term ``t`` is ``infos[agent]["reward_" + t]``."""
 
 UNSTABLE_SPEED = 50.0
-"""m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion."""
+"""m/s or rad/s. Any generalised velocity beyond this is a numerical blow-up, not motion;
+a wheel's spin is compared as its rim speed (``TransportPhysics.peak_speed_of``)."""
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,7 @@ def sum_terms(terms: dict[str, float]) -> float:
 
 def termination_code(
     finite,
-    max_abs_velocity,
+    peak_speed,
     new_bad_acc_warnings,
     min_uprightness,
     payload_height_drop,
@@ -160,7 +161,7 @@ def termination_code(
     there is no payload. A NaN measurement can only come with ``finite`` False, and
     ``unstable`` outranks the other reasons."""
     unstable = np.logical_not(finite) | np.greater(new_bad_acc_warnings, 0) | np.logical_not(
-        np.less_equal(max_abs_velocity, UNSTABLE_SPEED))
+        np.less_equal(peak_speed, UNSTABLE_SPEED))
     code = np.where(payload_grounded, _PAYLOAD_GROUNDED_CODE, 0)  # the lowest rank
     code = np.where(np.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, code)
     code = np.where(np.less(min_uprightness, tip_cos), _TIP_OVER_CODE, code)
@@ -175,7 +176,7 @@ _PAYLOAD_GROUNDED_CODE = TERMINATION_CODES[PAYLOAD_GROUNDED]
 
 def termination_reason(
     finite: bool,
-    max_abs_velocity: float,
+    peak_speed: float,
     new_bad_acc_warnings: int,
     min_uprightness: float,
     payload_height_drop: float,
@@ -185,7 +186,7 @@ def termination_reason(
 ) -> str | None:
     """The named reason the episode must end now, or None (``termination_code`` of one team;
     ``payload_grounded``: the payload touches the floor and that ends the episode)."""
-    return termination_name(termination_code(finite, max_abs_velocity, new_bad_acc_warnings, min_uprightness,
+    return termination_name(termination_code(finite, peak_speed, new_bad_acc_warnings, min_uprightness,
                                              payload_height_drop, tip_cos, payload_drop_limit,
                                              payload_grounded))
 

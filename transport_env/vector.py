@@ -469,7 +469,7 @@ class TransportBatch:
             grounded = self._end_on_ground & finite & phys.payload_floor_possible_of(qpos, self._extent)
             for c in np.flatnonzero(grounded):
                 grounded[c] = self.shells[c].physics.payload_floor_contact_at(qpos[c])
-            code = task.termination_code(finite, np.abs(qvel).max(axis=1), bad_acc - self._bad_acc,
+            code = task.termination_code(finite, phys.peak_speed_of(qvel), bad_acc - self._bad_acc,
                                          upright.min(axis=1), phys.payload_drop_of(v["xpos"]),
                                          self._tip_cos, self._drop_limit, payload_grounded=grounded)
         self._bad_acc = bad_acc
