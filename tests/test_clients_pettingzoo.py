@@ -105,15 +105,15 @@ def test_render_test_with_a_display_opens_a_real_viewer():
     assert out.returncode == 0 and "viewer ok" in out.stdout, out.stdout + out.stderr
 
 
-def test_pettingzoo_make_finds_transport_v1():
+def test_pettingzoo_make_finds_the_env_by_its_versioned_name():
     assert transport_env.REGISTERED
-    default = pettingzoo.make("parallel", "transport_v1")  # every field at its default
+    default = pettingzoo.make("parallel", transport_env.ENV_ID)  # every field at its default
     default.reset(seed=0)
     assert default.config == transport_env.TransportConfig()
-    env = pettingzoo.make("parallel", "transport_v1", **SMALL)
+    env = pettingzoo.make("parallel", transport_env.ENV_ID, **SMALL)
     assert isinstance(env, transport_env.TransportEnv)
     assert env.config.n_robots == 3 and env.metadata["name"] == transport_env.ENV_ID
-    aec = pettingzoo.make("aec", "transport_v1", **SMALL, max_cycles=5)
+    aec = pettingzoo.make("aec", transport_env.ENV_ID, **SMALL, max_cycles=5)
     assert aec.unwrapped.config.max_steps == 5
     # The unversioned name resolves to the newest version, as PettingZoo documents.
     assert isinstance(pettingzoo.make("parallel", "transport", **SMALL), transport_env.TransportEnv)

@@ -25,12 +25,12 @@ from transport_env.task import UNSTABLE, UNSTABLE_SPEED, termination_name
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo.zip"
 
-# Measured limits on transport_v1 (docs/reliability.md has the 10^6-step soak and the
+# Measured limits (docs/reliability.md has the 10^6-step soaks of v1 and v2 and the
 # per-pattern runs). A test fails if a change makes the grasp softer or the arm stops
 # weaker than this.
 MAX_STRETCH_MM = 0.5
 """Grasp stretch (arm tip to grasp point) under any full-torque pattern, mm: the 10^6-step
-adversarial soak's worst was 0.412 mm (``arms-to-stop``, N = 2)."""
+adversarial soak's worst was 0.412 mm on v1 and 0.297 mm on v2 (``arms-to-stop``, N = 2)."""
 MAX_STRETCH_RANDOM_MM = 0.1
 """... and under independent random full-torque commands at capacity: 0.048 mm measured."""
 MAX_PAST_STOP_DEG = 1.6
@@ -329,9 +329,6 @@ def test_committed_soak_has_no_crash_or_nan():
     assert data["crashes"] == 0 and data["nan_steps"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="the transport_v1 soak has 19 unstable endings (wheels past "
-                   "task.UNSTABLE_SPEED, 17 of them from the explicit rolling-resistance moment): "
-                   "docs/reliability.md, Stability. Fix, re-soak, and this passes (then drop the mark)")
 def test_committed_soak_has_no_unstable_ending():
     data = json.loads((ROOT / "docs" / "soak.json").read_text())
     assert "unstable" not in data["endings"], data["endings"]

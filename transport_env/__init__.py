@@ -18,26 +18,27 @@ from transport_env.task import REWARD_TERMS, TERMINATION_CODES, TERMINATION_REAS
 __version__ = "0.1.0"
 
 
-ENV_ID = "transport_v1"
-"""The name ``pettingzoo.make`` knows this env by (``metadata["name"]``)."""
+ENV_ID = TransportEnv.metadata["name"]
+"""The name ``pettingzoo.make`` knows this env by, ``transport_v<version>``."""
+_VERSION = int(ENV_ID.rsplit("_v", 1)[1])
 
 
 def parallel_env(config: TransportConfig | None = None, render_mode: str | None = None,
                  max_cycles: int | None = None, **fields):
-    """The ``transport_v1`` ParallelEnv; ``fields`` are ``TransportConfig`` fields and
+    """The ``transport_v2`` ParallelEnv; ``fields`` are ``TransportConfig`` fields and
     ``max_cycles`` (control steps) wins over ``duration_s``."""
     return TransportEnv(config=config, render_mode=render_mode, max_cycles=max_cycles, **fields)
 
 
 def env(config: TransportConfig | None = None, render_mode: str | None = None,
         max_cycles: int | None = None, **fields):
-    """The AEC form of ``transport_v1``, derived with PettingZoo's ``parallel_to_aec``."""
+    """The AEC form of ``transport_v2``, derived with PettingZoo's ``parallel_to_aec``."""
     return parallel_to_aec(parallel_env(config=config, render_mode=render_mode, max_cycles=max_cycles,
                                         **fields))
 
 
 def _register() -> bool:
-    """Enter ``transport_v1`` in PettingZoo's registry, where the installed PettingZoo has one.
+    """Enter ``transport_v2`` in PettingZoo's registry, where the installed PettingZoo has one.
 
     PettingZoo 1.28 keeps two registries (``pettingzoo.register(env_type, id,
     entry_point)``, ``env_type`` "parallel" or "aec"); ``pettingzoo.make(env_type, id,
@@ -53,13 +54,14 @@ def _register() -> bool:
         return False
     for kind, entry_point in (("parallel", parallel_env), ("aec", env)):
         # Re-importing (importlib.reload) must not warn about overriding our own entry.
-        if not any(spec.name == "transport" and spec.version == 1 for spec in registries[kind].values()):
+        known = registries[kind].values()
+        if not any(spec.name == "transport" and spec.version == _VERSION for spec in known):
             register(kind, ENV_ID, entry_point=entry_point)
     return True
 
 
 REGISTERED = _register()
-"""Whether ``pettingzoo.make("parallel", "transport_v1")`` is available."""
+"""Whether ``pettingzoo.make("parallel", "transport_v2")`` is available."""
 
 
 __all__ = [

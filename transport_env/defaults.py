@@ -1,4 +1,4 @@
-"""Defaults that work for every team size (transport_v1).
+"""Defaults that work for every team size (transport_v1 on).
 
 ``TransportConfig(n_robots=n)`` constructs and resets for every n in [2, 32] with every
 other field at its default; the payload's mass and disk radius follow these rules when

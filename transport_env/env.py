@@ -1,4 +1,4 @@
-"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v1``."""
+"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v2``."""
 
 from __future__ import annotations
 
@@ -155,7 +155,8 @@ class TransportEnv(ParallelEnv):
     ``end_on_payload_grounded=False`` turns this ending off, and the evaluation harness
     measures the share of steps in contact either way, ``payload_grounded_fraction``),
     ``"unstable"`` (non-finite state,
-    MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s). After an
+    MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s, a wheel's
+    spin counted as its rim speed). After an
     ``unstable`` ending the last finite observation is returned: no NaN is ever
     observed. Truncation: after ``duration_s`` of simulated time, or after ``max_cycles``
     control steps when that is given (it then wins over ``duration_s``). Either way every
@@ -253,7 +254,8 @@ class TransportEnv(ParallelEnv):
     +-81 deg, because MuJoCo's soft stops let a pressed arm go a little past its range.
     With ``wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
     ``C_rr r F_n`` against its rolling, with ``F_n`` its contact normal force, faded out
-    below a 5 mm/s rim speed; no controller model includes it. The robots hold the
+    below a 5 mm/s rim speed and never more than stops the wheel within one physics step;
+    no controller model includes it. The robots hold the
     payload's weight on their arm tips (no gravity compensation); the config refuses a
     payload above 0.4 kg x N.
 
@@ -270,6 +272,14 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version History
+    * v2: two fixes found by the 10^6-step soak; every episode without rolling resistance
+      (``robot.wheel_rolling_resistance`` 0, the default, and every scenario but
+      ``mass-change``) is bit-identical to v1. The rolling-resistance moment, applied
+      before each physics step from the contact loads of the step before, is capped at the
+      moment that stops the wheel within that step: after a landing it reversed wheels off
+      the floor, which then chattered past 50 rad/s. The ``unstable`` check compares a
+      wheel's spin as its rim speed: a robot that pirouettes about its grasp spins its
+      3 cm wheels past 50 rad/s through the floor, which v1 took for a blow-up.
     * v1 (physics): the payload is really carried at every N. Each grasp is a vertical hinge (two
       stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
       which two robots let the payload swing about the line through their grasps and rest
@@ -294,7 +304,7 @@ class TransportEnv(ParallelEnv):
       defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
-    metadata = {"name": "transport_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
+    metadata = {"name": "transport_v2", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,

@@ -225,7 +225,7 @@ def build_xml(config: TransportConfig) -> str:
             ("arm", config.robot.arm_torque_limit),
         )
     )
-    return f"""<mujoco model="transport_v1">
+    return f"""<mujoco model="transport_v2">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{config.physics_dt}" integrator="implicitfast" cone="elliptic"
           gravity="0 0 {-GRAVITY}"/>
