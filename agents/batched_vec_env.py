@@ -35,7 +35,7 @@ from transport_env.vector import TransportVectorEnv, assign_copies
 
 
 class BatchedVecEnv(VecEnv):
-    """transport_v0 copies on ``mujoco.batch`` as ``sum_k N_k`` SB3 slots (module docstring).
+    """Transport env copies on ``mujoco.batch`` as ``sum_k N_k`` SB3 slots (module docstring).
 
     Args:
         source: where each episode's config comes from.

@@ -409,7 +409,7 @@ class AdaptiveController:
         phi = obs[:, _I["arm_angle"]]
         v_full = obs[:, _I["target_speed"]]
         v, v_dot = v_full, 0.0  # past the ramp (most steps): exactly what the ramp gives there
-        if self.ramp_s > 0 and elapsed is not None and elapsed.min() < self.ramp_s:
+        if self.ramp_s > 0 and elapsed is not None and elapsed.size and elapsed.min() < self.ramp_s:
             x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
             v = v_full * x * x * (3 - 2 * x)  # smoothstep
             v_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on
