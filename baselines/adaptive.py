@@ -291,6 +291,7 @@ class AdaptiveController:
         known = self._known[rows]
         old, o = rows, obs
         if not known.all():
+            known = known.copy()  # a view when rows is a slice; the fresh rows are marked below
             index = np.arange(len(self._known))[rows]
             fresh, o = index[~known], obs[~known]
             self._estimate[fresh] = self.initial_estimate
@@ -409,7 +410,7 @@ class AdaptiveController:
         phi = obs[:, _I["arm_angle"]]
         v_full = obs[:, _I["target_speed"]]
         v, v_dot = v_full, 0.0  # past the ramp (most steps): exactly what the ramp gives there
-        if self.ramp_s > 0 and elapsed is not None and elapsed.size and elapsed.min() < self.ramp_s:
+        if self.ramp_s > 0 and elapsed is not None and np.size(elapsed) and np.min(elapsed) < self.ramp_s:
             x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
             v = v_full * x * x * (3 - 2 * x)  # smoothstep
             v_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on

@@ -25,9 +25,8 @@ from transport_env.task import UNSTABLE, UNSTABLE_SPEED, termination_name
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo.zip"
 
-# Measured limits (docs/reliability.md has the 10^6-step soaks of v1 and v2 and the
-# per-pattern runs). A test fails if a change makes the grasp softer or the arm stops
-# weaker than this.
+# Measured limits (docs/reliability.md has the 10^6-step soaks of v1 and v2). A test fails
+# if a change makes the grasp softer or the arm stops weaker than this.
 MAX_STRETCH_MM = 0.5
 """Grasp stretch (arm tip to grasp point) under any full-torque pattern, mm: the 10^6-step
 adversarial soak's worst was 0.412 mm on v1 and 0.297 mm on v2 (``arms-to-stop``, N = 2)."""
@@ -167,12 +166,25 @@ def _replay_to_the_end(name: str) -> tuple[dict, float, float]:
     return result.endings, peak["spin"], peak["yaw"]
 
 
+def test_the_unstable_check_takes_a_wheel_spin_as_its_rim_speed():
+    phys = transport_env.TransportEnv(TransportConfig(n_robots=2)).physics
+    r = phys.config.robot.wheel_radius
+    qvel = np.zeros(phys.model.nv)
+    qvel[phys.wheel_dof[1, 0]] = -60.0  # rad/s: 1.8 m/s at a 3 cm rim
+    assert phys.peak_speed_of(qvel) == pytest.approx(60.0 * r)
+    qvel[phys.arm_dof[0]] = 2.5  # rad/s, compared as it is
+    assert phys.peak_speed_of(qvel) == 2.5
+    # the vector env's form: one radius per copy
+    both = np.stack([qvel, 10 * qvel])
+    np.testing.assert_allclose(phys.peak_speed_of(both, np.array([r, 2 * r])), [2.5, 1200.0 * r])
+
+
 def test_rolling_resistance_cannot_reverse_a_wheel_after_a_landing():
     """transport_v1 soak episode (N = 16, ``square``, C_rr 0.18): the robots hop, the
     explicit rolling-resistance moment from the landing loads reversed wheels within a
     step, and they chattered to 113.9 rad/s, ``unstable`` at step 254. With the moment
-    capped at the one that stops the wheel (v2) it runs to its end, its wheels no faster
-    than those of the episodes without rolling resistance (35.1 rad/s measured)."""
+    capped at the one that stops the wheel (v2) it runs to its end, its wheels at most
+    35.1 rad/s (the v1 soak's pirouettes without rolling resistance reached 51.2)."""
     endings, spin, _ = _replay_to_the_end("soak_v1_rolling_chatter.json")
     assert endings == {"truncated": 1}
     assert spin < UNSTABLE_SPEED

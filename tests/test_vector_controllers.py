@@ -102,3 +102,25 @@ def _observations(rng, n):
     obs = np.stack([np.cos(theta), np.sin(theta), rng.normal(0, 0.3, n), rng.normal(0.1, 0.05, n),
                     rng.uniform(-1.2, 1.2, n), rng.normal(0, 0.3, n), np.full(n, 0.2)], axis=1)
     return obs.astype(np.float32)
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_a_forgotten_row_starts_as_a_fresh_controller(name):
+    """``forget`` (a copy's autoreset in the vector env) leaves no trace of the previous
+    episode: its last observations (spinning at 10 rad/s) must not reach the replanning
+    detector of the next one, whose heading sits 0.15 rad off for a few steps."""
+    env = TransportEnv(get_scenario("paper").config(0))
+    reused, fresh = CONTROLLERS[name](env), CONTROLLERS[name](env)
+    rng = np.random.default_rng(3)
+    spinning = _observations(rng, 8)
+    spinning[:, 2] = 10.0  # yaw rate
+    for _ in range(5):
+        reused.act_rows(spinning)
+    reused.forget(np.arange(8))
+    start = _observations(rng, 8)
+    for k in range(8):
+        obs = start.copy()
+        if 1 <= k <= 4:
+            theta = np.arctan2(obs[:, 1], obs[:, 0]) - 0.15
+            obs[:, 0], obs[:, 1] = np.cos(theta), np.sin(theta)
+        np.testing.assert_array_equal(reused.act_rows(obs), fresh.act_rows(obs))

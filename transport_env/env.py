@@ -272,14 +272,17 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version History
-    * v2: two fixes found by the 10^6-step soak; every episode without rolling resistance
+    * v2: two fixes found by the 10^6-step soak. An episode without rolling resistance
       (``robot.wheel_rolling_resistance`` 0, the default, and every scenario but
-      ``mass-change``) is bit-identical to v1. The rolling-resistance moment, applied
-      before each physics step from the contact loads of the step before, is capped at the
-      moment that stops the wheel within that step: after a landing it reversed wheels off
-      the floor, which then chattered past 50 rad/s. The ``unstable`` check compares a
-      wheel's spin as its rim speed: a robot that pirouettes about its grasp spins its
-      3 cm wheels past 50 rad/s through the floor, which v1 took for a blow-up.
+      ``mass-change``) whose wheels stay under 50 rad/s is bit-identical to v1. The
+      rolling-resistance moment, applied before each physics step from the contact loads
+      of the step before, is capped at the moment that stops the wheel within that step:
+      after a landing it reversed wheels off the floor, which then chattered past 50 rad/s.
+      The ``unstable`` check compares a wheel's spin as its rim speed: a robot that
+      pirouettes about its grasp spins its 3 cm wheels past 50 rad/s through the floor,
+      which v1 took for a blow-up. Renamed
+      ``transport_v2`` (PettingZoo: ``pettingzoo.make("parallel", "transport_v1")`` answers
+      that v1 is not found and v2 is available; BenchMARL: ``TransportTask.TRANSPORT_V2``).
     * v1 (physics): the payload is really carried at every N. Each grasp is a vertical hinge (two
       stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
       which two robots let the payload swing about the line through their grasps and rest

@@ -105,11 +105,8 @@ class TransportPhysics:
         # its axle (the smallest it has: in floor contact the robot's mass adds to it), in
         # one physics step.
         self._wheel_stop_moment_per_rate = m.dof_M0[self._wheel_dof_flat] / m.opt.timestep
-        # Wheel spins count as rim speeds in peak_speed_of: a 3 cm wheel under a robot
-        # pirouetting about its grasp spins at 50 rad/s (1.5 m/s at the rim) through its
-        # floor contact, which is motion, not a blow-up.
-        self._speed_scale = np.ones(m.nv)
-        self._speed_scale[self._wheel_dof_flat] = config.robot.wheel_radius
+        self._not_wheel_dof = np.ones(m.nv, dtype=bool)
+        self._not_wheel_dof[self._wheel_dof_flat] = False
         self._contact_force = np.zeros(6)
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
@@ -240,7 +237,7 @@ class TransportPhysics:
         moment = -self._rolling_arm * load * np.tanh(rate * self._wheel_radius / ROLLING_RESISTANCE_SPEED)
         # Applied explicitly, from the loads of the step before, the moment could reverse
         # a wheel's spin within one step: after a landing (loads 10-100x the static one)
-        # a wheel off the floor then chatters until it spins past task.UNSTABLE_SPEED.
+        # a wheel off the floor then chatters (v1: past 50 rad/s in the 10^6-step soak).
         # Resistance only ever brings a wheel to rest, so the moment is capped at the one
         # that stops it in this step (transport_v2).
         cap = self._wheel_stop_moment_per_rate * np.abs(rate)
@@ -454,10 +451,16 @@ class TransportPhysics:
                 pairs.add((min(a, b), max(a, b)))
         return sorted(pairs)
 
-    def peak_speed_of(self, qvel: np.ndarray) -> np.ndarray:
-        """The largest ``|qvel|`` entry (..., nv) -> (...), in m/s or rad/s, each wheel's spin
-        taken as its rim speed ``|omega| r``; ``task.UNSTABLE_SPEED`` bounds it."""
-        return (np.abs(qvel) * self._speed_scale).max(axis=-1)
+    def peak_speed_of(self, qvel: np.ndarray, wheel_radius=None) -> np.ndarray:
+        """The largest ``|qvel|`` entry (..., nv) -> (...), in m/s or rad/s, each drive
+        wheel's spin taken as its rim speed ``|omega| r`` (``wheel_radius``: this config's,
+        or one per leading index); ``task.UNSTABLE_SPEED`` bounds it. A 3 cm wheel under a
+        robot pirouetting about its grasp spins at 50 rad/s (1.5 m/s at the rim) through its
+        floor contact: motion, not a blow-up."""
+        radius = self.config.robot.wheel_radius if wheel_radius is None else np.asarray(wheel_radius)
+        speed = np.abs(qvel)
+        rims = speed[..., self._wheel_dof_flat].max(axis=-1) * radius
+        return np.maximum(speed[..., self._not_wheel_dof].max(axis=-1), rims)
 
     def is_finite(self) -> bool:
         d = self.data

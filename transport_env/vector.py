@@ -215,6 +215,7 @@ class TransportBatch:
         self._leg_heading = np.zeros((k, 1))
         self._max_steps = np.zeros(k, dtype=np.int64)
         self._tip_cos = np.zeros(k)
+        self._wheel_radius = np.zeros(k)
         self._drop_limit = np.zeros(k)
         self._arm_limit = np.zeros((k, 1))
         self._noise = np.zeros(k)
@@ -367,6 +368,7 @@ class TransportBatch:
         self.target_speed[k], self.target_heading[k] = speeds[0], headings[0]
         self._max_steps[k] = config.max_steps
         self._tip_cos[k] = math.cos(math.radians(config.tip_angle_deg))
+        self._wheel_radius[k] = config.robot.wheel_radius
         self._drop_limit[k] = config.payload_drop_m
         self._arm_limit[k] = config.robot.arm_limit
         self._noise[k] = config.obs_noise
@@ -469,9 +471,10 @@ class TransportBatch:
             grounded = self._end_on_ground & finite & phys.payload_floor_possible_of(qpos, self._extent)
             for c in np.flatnonzero(grounded):
                 grounded[c] = self.shells[c].physics.payload_floor_contact_at(qpos[c])
-            code = task.termination_code(finite, phys.peak_speed_of(qvel), bad_acc - self._bad_acc,
-                                         upright.min(axis=1), phys.payload_drop_of(v["xpos"]),
-                                         self._tip_cos, self._drop_limit, payload_grounded=grounded)
+            peak = phys.peak_speed_of(qvel, self._wheel_radius)
+            code = task.termination_code(finite, peak, bad_acc - self._bad_acc, upright.min(axis=1),
+                                         phys.payload_drop_of(v["xpos"]), self._tip_cos, self._drop_limit,
+                                         payload_grounded=grounded)
         self._bad_acc = bad_acc
         unstable = code == _UNSTABLE
         heading_rel = heading - self.target_heading[:, None]

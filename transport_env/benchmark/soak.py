@@ -48,6 +48,10 @@ class SoakResult:
     max_arm_past_stop_deg: float = 0.0
     worst_stretch_config: dict | None = None
     worst_past_stop_config: dict | None = None
+    max_wheel_spin_rad_s: float = 0.0
+    """The fastest any drive wheel spun. ``unstable`` compares its rim speed with
+    ``task.UNSTABLE_SPEED``, so this is what shows that no wheel chattered."""
+    worst_wheel_spin_config: dict | None = None
     abnormal_episodes: list[dict] = field(default_factory=list)
     robots_seen: list[int] = field(default_factory=list)
     shapes_seen: dict[str, int] = field(default_factory=dict)
@@ -224,6 +228,10 @@ class _Episode:
                 if past > result.max_arm_past_stop_deg:
                     result.max_arm_past_stop_deg = past
                     result.worst_past_stop_config = self.where()
+                spin = float(np.abs(phys.data.qvel[phys.wheel_dof]).max())
+                if spin > result.max_wheel_spin_rad_s:
+                    result.max_wheel_spin_rad_s = spin
+                    result.worst_wheel_spin_config = self.where()
                 if any(term.values()):
                     self.ending = env.termination_reason
                     self.max_abs_qvel = float(np.abs(phys.data.qvel).max())
@@ -299,6 +307,9 @@ def merge(parts: list[dict]) -> dict:
         if part["max_arm_past_stop_deg"] >= out["max_arm_past_stop_deg"]:
             out["max_arm_past_stop_deg"] = part["max_arm_past_stop_deg"]
             out["worst_past_stop_config"] = part.get("worst_past_stop_config")  # older soaks kept none
+        if part.get("max_wheel_spin_rad_s", 0.0) >= out["max_wheel_spin_rad_s"]:  # older soaks: none
+            out["max_wheel_spin_rad_s"] = part.get("max_wheel_spin_rad_s", 0.0)
+            out["worst_wheel_spin_config"] = part.get("worst_wheel_spin_config")
     out["endings"] = dict(sorted(out["endings"].items()))
     out["steps_per_s"] = out["steps"] / out["wall_s"] if out["wall_s"] else 0.0
     out["complete"] = all(p["complete"] for p in parts)
@@ -328,6 +339,8 @@ def markdown(data: dict) -> str:
          f"{data['max_grasp_stretch_mm']:.3f} mm" + _where(data["worst_stretch_config"])),
         ("worst arm past `robot.arm_limit_deg`",
          f"{data['max_arm_past_stop_deg']:.3f} deg" + _where(data.get("worst_past_stop_config"))),
+        ("fastest drive-wheel spin",
+         f"{data.get('max_wheel_spin_rad_s', 0.0):.1f} rad/s" + _where(data.get("worst_wheel_spin_config"))),
         ("abnormal episodes (first 20, for `replay_episode`)", _abnormal(data.get("abnormal_episodes", []))),
         ("N seen", f"{len(n)} values, {min(n)}-{max(n)}" if n else "-"),
         ("payload shapes (episodes)", shapes),
@@ -356,8 +369,9 @@ def _abnormal(kept: list[dict]) -> str:
 def _where(config: dict | None) -> str:
     if not config:
         return ""
+    rolling = config.get("robot", {}).get("wheel_rolling_resistance", 0.0)
     return (f" (pattern `{config['pattern']}`, N = {config['n_robots']}, {config['payload_shape']}, "
-            f"{config['payload_mass']:.2f} kg)")
+            f"{config['payload_mass']:.2f} kg, C_rr {rolling:.2f})")
 
 
 def update_doc(json_path: str, doc_path: str) -> None:
