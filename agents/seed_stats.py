@@ -69,6 +69,18 @@ def _value(text: str) -> float:
 
 
 def interval(scores: np.ndarray, statistic, seed: int = 0) -> Interval:
+    # rliable's StratifiedBootstrap draws its resamples from NumPy's global generator
+    # (np.random.choice), not from the random_state it is given: seed that one for the
+    # call, and put it back.
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        return _interval(scores, statistic, seed)
+    finally:
+        np.random.set_state(saved)
+
+
+def _interval(scores: np.ndarray, statistic, seed: int) -> Interval:
     with warnings.catch_warnings():
         # rliable hands arch a RandomState, which arch 7 deprecates in favour of a Generator.
         warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)

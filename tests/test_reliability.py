@@ -35,6 +35,10 @@ MAX_STRETCH_RANDOM_MM = 0.1
 MAX_PAST_STOP_DEG = 1.6
 """How far an arm may go past ``robot.arm_limit_deg`` under adversarial full torque
 (every robot commanded alike, square waves), deg: the soak's worst was 1.457 deg."""
+MAX_WHEEL_SPIN_RAD_S = 55.0
+"""The fastest a drive wheel may spin under any full-torque pattern, rad/s: the v2 10^6-step
+soak's fastest was 51.2 (a robot pirouetting about its grasp); v1's wheels, reversed by the
+rolling-resistance moment, chattered to 113.9."""
 MAX_PAST_STOP_RANDOM_DEG = 0.0
 """... and under independent random full-torque commands: never past the limit (the
 compiled range sits ``scene.ARM_STOP_COMPLIANCE`` = 0.57 deg inside it; at most -0.20 deg
@@ -121,6 +125,7 @@ def test_short_adversarial_soak_is_clean():
     assert UNSTABLE not in result.endings, result.endings
     assert result.max_grasp_stretch_mm < MAX_STRETCH_MM
     assert result.max_arm_past_stop_deg <= MAX_PAST_STOP_DEG
+    assert result.max_wheel_spin_rad_s < MAX_WHEEL_SPIN_RAD_S
 
 
 def test_soak_cli_writes_its_json(tmp_path):
@@ -187,7 +192,7 @@ def test_rolling_resistance_cannot_reverse_a_wheel_after_a_landing():
     35.1 rad/s (the v1 soak's pirouettes without rolling resistance reached 51.2)."""
     endings, spin, _ = _replay_to_the_end("soak_v1_rolling_chatter.json")
     assert endings == {"truncated": 1}
-    assert spin < UNSTABLE_SPEED
+    assert spin < MAX_WHEEL_SPIN_RAD_S
 
 
 def test_a_robot_pirouetting_about_its_grasp_is_not_unstable():
@@ -344,3 +349,4 @@ def test_committed_soak_has_no_crash_or_nan():
 def test_committed_soak_has_no_unstable_ending():
     data = json.loads((ROOT / "docs" / "soak.json").read_text())
     assert "unstable" not in data["endings"], data["endings"]
+    assert 0 < data["max_wheel_spin_rad_s"] < MAX_WHEEL_SPIN_RAD_S

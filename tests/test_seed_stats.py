@@ -30,6 +30,18 @@ def test_intervals_cover_the_point_and_shrink_to_it_when_every_run_agrees():
     assert (same.value, same.low, same.high) == (1.0, 1.0, 1.0)
 
 
+def test_an_interval_is_the_same_whatever_ran_before():
+    """The bootstrap is seeded: the same scores give the same interval in any process and
+    after any use of NumPy's global generator, which is left as it was."""
+    scores = np.random.default_rng(1).lognormal(size=(3, 10))
+    first = interval(scores, np.median)
+    np.random.seed(12345)
+    np.random.random(7)
+    before = np.random.get_state()[1].copy()
+    assert interval(scores, np.median) == first
+    assert np.array_equal(np.random.get_state()[1], before)
+
+
 def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
     rows = [{"policy": p, "seed": s, "converged": str(s % 2 == 0 or p == "a"), "speed_error_rel": 0.01 * s,
              "max_grasp_force_N": 2.0, "mean_grasp_force_N": 1.0}
