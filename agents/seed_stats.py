@@ -72,12 +72,12 @@ def interval(scores: np.ndarray, statistic, seed: int = 0) -> Interval:
     # rliable's StratifiedBootstrap draws its resamples from NumPy's global generator
     # (np.random.choice), not from the random_state it is given: seed that one for the
     # call, and put it back.
-    saved = np.random.get_state()
-    np.random.seed(seed)
+    saved = np.random.get_state()  # noqa: NPY002 - the legacy global generator is the one rliable uses
+    np.random.seed(seed)  # noqa: NPY002 - ditto
     try:
         return _interval(scores, statistic, seed)
     finally:
-        np.random.set_state(saved)
+        np.random.set_state(saved)  # noqa: NPY002 - ditto
 
 
 def _interval(scores: np.ndarray, statistic, seed: int) -> Interval:

@@ -35,11 +35,12 @@ def test_an_interval_is_the_same_whatever_ran_before():
     after any use of NumPy's global generator, which is left as it was."""
     scores = np.random.default_rng(1).lognormal(size=(3, 10))
     first = interval(scores, np.median)
-    np.random.seed(12345)
-    np.random.random(7)
-    before = np.random.get_state()[1].copy()
+    # The legacy global generator on purpose: it is the one rliable draws from.
+    np.random.seed(12345)  # noqa: NPY002
+    np.random.random(7)  # noqa: NPY002
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
     assert interval(scores, np.median) == first
-    assert np.array_equal(np.random.get_state()[1], before)
+    assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002
 
 
 def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
