@@ -158,6 +158,11 @@ def test_from_dict_accepts_or_names_the_field(data):
     check(lambda: TransportConfig.from_dict(data))
 
 
+# Found by Hypothesis in CI and fixed: MuJoCo's ValueError on a degenerate inertia (a
+# chassis 1e-157 m thick); robot masses and sizes now have floors (robot.MIN_PART_*).
+@example({"robot": {"chassis_half_size": [0.0625, 0.0625, 1.7880957707005383e-157]}})
+@example({"robot": {"core_mass": 1e-300}})  # below mjMINVAL
+@example({"robot": {"arm_length": 1e-300}})  # fromto points too close
 @given(config_dicts)
 @FUZZ
 def test_keyword_fields_accept_or_name_the_field(data):

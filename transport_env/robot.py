@@ -28,7 +28,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from transport_env.errors import ConfigError, check_finite, check_positive, check_range, coerce_fields
+from transport_env.errors import (
+    ConfigError,
+    check_body,
+    check_finite,
+    check_positive,
+    check_range,
+    coerce_fields,
+)
 
 GRAVITY = 9.81
 """Standard gravity used by the scene, m/s^2."""
@@ -36,6 +43,14 @@ GRAVITY = 9.81
 MAX_ROLLING_RESISTANCE = 0.2
 """Largest accepted ``RobotSpec.wheel_rolling_resistance``; soft rubber on carpet is
 about 0.05, a tyre on hard floor 0.01."""
+
+MIN_PART_MASS = 1e-3
+"""kg. Lightest accepted robot part (``wheel_mass``, ``core_mass``, ``arm_mass``): MuJoCo
+refuses a moving body whose mass or inertia is below mjMINVAL."""
+MIN_PART_SIZE = 1e-3
+"""m. Smallest accepted robot dimension (radii, track, widths, arm length, chassis half
+sizes): at a few orders below it a part's inertia fails MuJoCo's checks (a flat chassis
+meets ``A + B >= C`` only with equality, which rounding breaks)."""
 
 ARM_SAFE_FRACTION = 0.9
 """The arm's range is this fraction of +-90 deg: +-90 deg is singular for the controller
@@ -105,11 +120,11 @@ class RobotSpec:
 
     def __post_init__(self) -> None:
         coerce_fields(self, "robot.")  # tuples from lists, of the right length, of numbers
-        for name in (
-            "wheel_radius", "half_track", "wheel_mass", "wheel_width", "core_mass",
-            "caster_radius", "arm_length", "arm_mass", "wheel_torque_limit",
-            "arm_torque_limit", "wheel_friction", "payload_capacity",
-        ):
+        for name in ("wheel_mass", "core_mass", "arm_mass"):
+            check_body(f"robot.{name}", getattr(self, name), MIN_PART_MASS)
+        for name in ("wheel_radius", "half_track", "wheel_width", "caster_radius", "arm_length"):
+            check_body(f"robot.{name}", getattr(self, name), MIN_PART_SIZE)
+        for name in ("wheel_torque_limit", "arm_torque_limit", "wheel_friction", "payload_capacity"):
             check_positive(f"robot.{name}", getattr(self, name))
         for name in ("wheel_damping", "arm_damping"):
             check_range(f"robot.{name}", getattr(self, name), 0.0, math.inf)
@@ -117,7 +132,7 @@ class RobotSpec:
                     MAX_ROLLING_RESISTANCE)
         check_range("robot.arm_limit_deg", self.arm_limit_deg, 1.0, 89.0)
         for v in self.chassis_half_size:
-            check_positive("robot.chassis_half_size", v)
+            check_body("robot.chassis_half_size", v, MIN_PART_SIZE)
         for name in ("chassis_height_offset", "grasp_height"):
             check_finite(f"robot.{name}", getattr(self, name))
         if self.grasp_height <= self.wheel_radius + self.chassis_height_offset:
