@@ -195,7 +195,6 @@ class AdaptiveController:
             rate = np.broadcast_to(np.asarray(self.gains.adaptation_rate, dtype=float), (p,))
             gain = rate * nominal_params**2
         self.adaptation_gain = gain if adapt else np.zeros(p)
-        self._minus_K, self._minus_adaptation_gain = -self.K, -self.adaptation_gain
         self.bounds = None
         if bounds is not None:
             lo, hi = (float(b) for b in bounds)
@@ -441,18 +440,19 @@ class AdaptiveController:
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        tau = self._minus_K * s + np.einsum("nij,nj->ni", Y, estimate) + y0
+        # E - K s is -K s + E to the bit (negation is exact), one negation fewer.
+        tau = np.einsum("nij,nj->ni", Y, estimate) - self.K * s + y0
         tau_star = motor_torques(tau, self.r, self.b)
         # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
         u = np.minimum(np.maximum(tau_star / self.limits, -1.0), 1.0)
-        rate = self._minus_adaptation_gain * np.einsum("nij,ni->nj", Y, s)
+        descent = self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)  # eq. (28): Theta_hat_dot = -descent
         frozen = (np.zeros(len(s), dtype=bool) if self.freeze_limit is None
                   else np.abs(phi) > self.freeze_limit)
         if self.adapt_until_s is not None:
             frozen |= age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_on_saturation:
             frozen |= (np.abs(tau_star) >= self.limits).any(axis=1)
-        estimate = estimate + self.dt * np.where(frozen[:, None], 0.0, rate)
+        estimate = estimate - self.dt * np.where(frozen[:, None], 0.0, descent)
         if self.bounds is not None:
             estimate = np.minimum(np.maximum(estimate, self.bounds[0]), self.bounds[1])
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
