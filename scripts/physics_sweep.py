@@ -1,15 +1,20 @@
 """Physics settings sweep: the cost and the fidelity of each MuJoCo setting, one at a time.
 
-    nice -n 10 python scripts/physics_sweep.py --out docs/physics_sweep.json
+    python scripts/physics_sweep.py --out docs/physics_sweep.json            # fidelity, ~8 min
+    python scripts/physics_sweep.py --out docs/physics_sweep.json --costs 25  # on an idle machine
+    python scripts/physics_sweep.py --out docs/physics_sweep.json --table     # the docs' table
 
 For each setting the model is patched as it is built (``transport_env.physics.build_model``)
 and, for ``physics_dt``, every config that keeps the 2 ms default is given the setting's
 step; the shipped defaults are not changed. Each setting is scored on:
 
 * cost: wall time of raw ``mj_step`` per simulated second at N = 8 (the bench config,
-  random controls), and of the serial env's step per control step;
+  random controls), and of the serial env's step per control step. The sweep's own
+  timings run minutes apart; ``--costs`` times all settings in interleaved rounds, and
+  the table compares those;
 * the fidelity tests: ``tests/test_dynamics.py``, ``tests/test_carrying.py``,
-  ``tests/test_kinematics.py`` and ``tests/test_robustness.py``, run under the patch;
+  ``tests/test_kinematics.py``, ``tests/test_robustness.py`` and
+  ``tests/test_rolling_resistance.py``, run under the patch;
 * the arm-stop margin: the largest arm angle beyond ``RobotSpec.arm_limit`` (deg) while
   every arm pushes at full torque against its stop for 3 s, carrying 0.4 kg per robot;
 * outcomes: the adaptive controller's ``converged``/``failure`` on ``paper`` (60 s) and
@@ -45,10 +50,18 @@ SETTINGS = {
     "iterations_10": {"iterations": 10, "ls_iterations": 10},
     "tolerance_1e-6": {"tolerance": 1e-6},
     "two_casters": {"casters": 2},
-    "dt_5ms_pyramidal": {"physics_dt": 0.005, "cone": "pyramidal"},
+}
+DESCRIPTIONS = {
+    "baseline": "the defaults: 2 ms, elliptic cones, Newton 100/50 iterations, tolerance 1e-8, 4 casters",
+    "dt_4ms": "physics_dt 4 ms (control_dt 8 ms: 10 ms is no multiple of 4)",
+    "dt_5ms": "physics_dt 5 ms",
+    "pyramidal": "pyramidal friction cones",
+    "iterations_10": "solver iterations 10, line-search iterations 10",
+    "tolerance_1e-6": "solver tolerance 1e-6",
+    "two_casters": "2 casters (front and back, on the centre line) instead of 4",
 }
 FIDELITY_TESTS = ["tests/test_dynamics.py", "tests/test_carrying.py", "tests/test_kinematics.py",
-                  "tests/test_robustness.py"]
+                  "tests/test_robustness.py", "tests/test_rolling_resistance.py"]
 
 
 def patch_model(model: mujoco.MjModel, setting: dict) -> mujoco.MjModel:
@@ -93,6 +106,17 @@ def applied(setting: dict):
     finally:
         physics_module.build_model = original_build
         TransportConfig.__post_init__ = original_post_init
+
+
+class _Failures:
+    """A pytest plugin that keeps the ids of the tests that failed."""
+
+    def __init__(self):
+        self.ids: list[str] = []
+
+    def pytest_runtest_logreport(self, report):
+        if report.failed:
+            self.ids.append(report.nodeid)
 
 
 def cost(steps: int = 400) -> dict:
@@ -143,13 +167,20 @@ def outcomes(paper_seeds, robust_seeds) -> dict:
 
 
 def table(results: dict) -> str:
-    """The sweep as a markdown table, outcomes compared seed by seed with the baseline."""
+    """The sweep as a markdown table: costs from the interleaved ``--costs`` rounds, as
+    multiples of the baseline's; outcomes compared seed by seed with the baseline."""
     base = results["baseline"]
-    lines = ["| setting | raw mj_step ms per sim s | env ms per sim s | fidelity tests | arm past its "
-             "limit, deg | outcomes as baseline |", "|---|---|---|---|---|---|"]
+    costs = results["_costs_interleaved"]
+    lines = ["| setting | what | raw physics cost (x baseline) | env step cost (x baseline) | fidelity tests "
+             "| arm past its limit under full torque, deg | adaptive outcomes as at 2 ms |",
+             "|---|---|---|---|---|---|---|"]
     for name, row in results.items():
+        if name.startswith("_"):
+            continue
         same = sum(row["outcomes"][k][:2] == base["outcomes"][k][:2] for k in base["outcomes"])
-        lines.append(f"| {name} | {row['raw_ms_per_sim_s']:.1f} | {row['env_ms_per_sim_s']:.1f} | "
+        raw, env = (costs[name][key] / costs["baseline"][key]
+                    for key in ("raw_ms_per_sim_s", "env_ms_per_sim_s"))
+        lines.append(f"| {name} | {DESCRIPTIONS[name]} | {raw:.2f} | {env:.2f} | "
                      f"{'pass' if row['fidelity_tests_exit_code'] == 0 else 'FAIL'} | "
                      f"{row['arm_overshoot_deg']:+.2f} | {same}/{len(base['outcomes'])} |")
     return "\n".join(lines)
@@ -160,7 +191,8 @@ def main() -> int:
     parser.add_argument("--out", default="docs/physics_sweep.json")
     parser.add_argument("--table", action="store_true", help="print --out as a markdown table and stop")
     parser.add_argument("--costs", type=int, metavar="ROUNDS",
-                        help="only time every setting, interleaved over ROUNDS rounds (medians), and stop")
+                        help="only time every setting, interleaved over ROUNDS rounds, and store the "
+                             "medians in --out as _costs_interleaved")
     parser.add_argument("--settings", default=",".join(SETTINGS))
     parser.add_argument("--paper-seeds", type=int, default=4)
     parser.add_argument("--robust-seeds", type=int, default=8)
@@ -180,15 +212,26 @@ def main() -> int:
         medians = {name: {key: float(np.median([c[key] for c in rows])) for key in rows[0]}
                    for name, rows in samples.items()}
         print(json.dumps(medians, indent=1))
+        with open(args.out) as f:
+            results = json.load(f)
+        results["_costs_interleaved"] = medians
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1)
         return 0
-    results = {}
+    try:  # keep the settings not run now, and the costs
+        with open(args.out) as f:
+            results = json.load(f)
+    except FileNotFoundError:
+        results = {}
     for name in args.settings.split(","):
         setting = SETTINGS[name]
         start = time.perf_counter()
         with applied(setting):
             row = {"setting": setting, **cost()}
-            exit_code = pytest.main(["-q", "-p", "no:cacheprovider", *FIDELITY_TESTS])
+            failed = _Failures()
+            exit_code = pytest.main(["-q", "-p", "no:cacheprovider", *FIDELITY_TESTS], plugins=[failed])
             row["fidelity_tests_exit_code"] = int(exit_code)
+            row["fidelity_tests_failed"] = failed.ids
             row["arm_overshoot_deg"] = arm_stop_overshoot_deg()
             row["outcomes"] = outcomes(range(args.paper_seeds), range(args.robust_seeds))
         row["wall_s"] = time.perf_counter() - start

@@ -137,12 +137,13 @@ def test_a_payload_on_the_floor_is_detected_and_ends_the_episode(end):
     result = run_episode(_LetGoOnOneSide, config, seed=0)
     m = result.metrics
     assert m.payload_grounded_fraction > 0.0
+    steps = round(config.duration_s / config.control_dt)
     if end:
         assert m.failure == "payload_grounded"
-        assert len(result.trajectory.time) < 300  # it ended early
+        assert len(result.trajectory.time) < steps  # it ended early
     else:
         assert m.failure != "payload_grounded"
-        assert len(result.trajectory.time) == 300
+        assert len(result.trajectory.time) == steps
         assert m.payload_grounded_fraction > 0.5  # it rests there once down
 
 
