@@ -1,7 +1,10 @@
 """The main job and the single-policy evaluation, end to end through the CLI."""
 
 import json
+import os
 import re
+import subprocess
+import sys
 
 import pytest
 
@@ -60,3 +63,37 @@ def test_the_policy_help_names_every_registered_policy_and_gain_preset():
 
     named = set(re.findall(r"[\w-]+", POLICY_HELP))
     assert set(registered_policies()) <= named and set(GAIN_PRESETS) <= named
+
+
+@pytest.mark.parametrize("argv", [
+    ["evaluate", "--policy", "zero", "--scenario", "paper", "--episodes", "0"],
+    ["compare", "--policies", "zero", "--scenario", "paper", "--episodes", "-2"],
+    ["compare", "--policies", "zero", "--scenario", "paper", "--workers", "0"],
+    ["bench", "--steps", "0"],
+])
+def test_counts_below_one_are_refused_by_name(capsys, argv):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    option = next(a for a in argv if a in ("--episodes", "--workers", "--steps"))
+    assert f"argument {option}: must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_a_closed_pipe_ends_the_command_without_a_traceback():
+    """``transport info --xml | head``: the reader is gone before the command writes."""
+    child = subprocess.Popen([sys.executable, "-m", "transport_env.cli", "info", "--xml"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child.stdout.close()  # long before the child has imported MuJoCo and written anything
+    err = child.stderr.read().decode()
+    assert child.wait(timeout=120) == 1
+    assert err == ""
+
+
+def test_evaluation_commands_give_torch_one_thread():
+    """The CLI's evaluation commands and compare's workers call this before any policy
+    loads torch; in a fresh process it must leave torch with one intra-op thread."""
+    code = ("from transport_env.benchmark.compare import single_threaded_inference\n"
+            "single_threaded_inference()\nimport torch\nprint(torch.get_num_threads())")
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1"

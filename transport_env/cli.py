@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -11,6 +12,17 @@ import numpy as np
 
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError
+
+
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1 (argparse names the option in its error)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
 
 
 def _load_config(path: str | None) -> TransportConfig:
@@ -100,10 +112,12 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from transport_env.benchmark.compare import single_threaded_inference
     from transport_env.benchmark.evaluation import run_episode
     from transport_env.benchmark.plots import plot_time_series, plot_trajectories
     from transport_env.benchmark.registry import load_policy
     from transport_env.benchmark.scenarios import get_scenario
+    single_threaded_inference()
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,9 +166,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from transport_env.benchmark.compare import single_threaded_inference
     from transport_env.benchmark.evaluation import evaluate, summary
     from transport_env.benchmark.registry import load_policy
     from transport_env.benchmark.scenarios import get_scenario
+    single_threaded_inference()
 
     scenario = get_scenario(args.scenario)
     seeds = range(args.seed, args.seed + args.episodes)
@@ -165,7 +181,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from transport_env.benchmark.compare import run_comparison, summary_table, write_report
+    from transport_env.benchmark.compare import (
+        run_comparison,
+        single_threaded_inference,
+        summary_table,
+        write_report,
+    )
+    single_threaded_inference()
 
     policies = [p for p in args.policies.split(",") if p]
     seeds = list(range(args.seed, args.seed + args.episodes))
@@ -180,7 +202,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from transport_env.benchmark.compare import single_threaded_inference
     from transport_env.benchmark.report import REPORT_SUITES, parse_suites, run_report, success_table
+    single_threaded_inference()
 
     policies = [p for p in args.policies.split(",") if p]
     suites = parse_suites(args.scenarios) if args.scenarios else REPORT_SUITES
@@ -244,14 +268,17 @@ def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:
     """The options ``compare`` and ``report`` share."""
     p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
                    "transport evaluate")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
     p.add_argument("--out", default=out, help="output folder")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (results equal a serial run)")
+    p.add_argument("--workers", type=_positive_int, default=1,
+                   help="worker processes (default 1; results equal a serial run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="transport", description=__doc__)
+    parser = argparse.ArgumentParser(prog="transport", description="transport-env: decentralized "
+                                     "multi-robot collective transport on MuJoCo. One subcommand per job; "
+                                     "'transport SUBCOMMAND --help' for its options.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("info", help="print the config and the model's size")
@@ -261,10 +288,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="serial and vector env throughput against raw physics, at several N")
     p.add_argument("--robots", default="2,4,8,16", help="comma-separated N values (default 2,4,8,16)")
-    p.add_argument("--steps", type=int, default=2000, help="control steps per timing (default 2000)")
+    p.add_argument("--steps", type=_positive_int, default=2000,
+                   help="control steps per timing (default 2000)")
     p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
-    p.add_argument("--envs", type=int, default=32, help="vector env copies K (default 32)")
-    p.add_argument("--threads", type=int, help="mujoco.batch threads (default: the available cores)")
+    p.add_argument("--envs", type=_positive_int, default=32, help="vector env copies K (default 32)")
+    p.add_argument("--threads", type=_positive_int,
+                   help="mujoco.batch threads (default: the available cores)")
     p.add_argument("--serial-only", action="store_true", help="skip the vector rows")
     p.set_defaults(func=cmd_bench)
 
@@ -283,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="score one policy on a scenario over seeded episodes")
     p.add_argument("--policy", required=True, help=POLICY_HELP)
     p.add_argument("--scenario", required=True, help="scenario name or JSON file")
-    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--episodes", type=_positive_int, default=1, help="episodes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed, seed+1, ...")
     p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
     p.set_defaults(func=cmd_evaluate)
@@ -293,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     # --suite: the flag's former name, still accepted
     p.add_argument("--scenario", "--suite", dest="scenario", required=True,
                    help="scenario name (transport scenarios) or JSON file")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", type=_positive_int, default=10, help="episodes per policy (default 10)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="compare policies on every suite of the comparison report")
@@ -353,6 +382,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"transport: configuration error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (transport info --xml | head): stop quietly, and point
+        # stdout at devnull so that the interpreter's last flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

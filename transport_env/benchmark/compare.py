@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import math
 import multiprocessing
+import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,6 +44,20 @@ class EpisodeRow:
                 **{k: m[k] for k in CSV_FIELDS if k in m}}
 
 
+def single_threaded_inference() -> None:
+    """One intra-op thread for torch in this process, now or whenever it loads torch,
+    unless ``OMP_NUM_THREADS`` says otherwise. A learned policy's forward pass over one
+    team is far too small to split, and on a busy machine threads that wait for each
+    other cost more than the pass: ``compare --workers 2`` with ``ppo`` ran 3x slower on
+    torch's default of a thread per core."""
+    if "OMP_NUM_THREADS" in os.environ:
+        return
+    os.environ["OMP_NUM_THREADS"] = "1"
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
 def _run(task: tuple[str, str, int, bool]) -> tuple[EpisodeRow, Trajectory | None]:
     policy, scenario_name, seed, record = task
     config = get_scenario(scenario_name).config(seed)
@@ -65,7 +81,8 @@ def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers
     else:
         # forkserver: workers do not inherit a parent's MuJoCo or GL state.
         ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                 initializer=single_threaded_inference) as pool:
             for out in pool.map(_run, tasks, chunksize=1):
                 outputs.append(out)
                 bar.update(1)
@@ -145,7 +162,9 @@ def summary_table(rows: list[EpisodeRow]) -> str:
 def write_report(rows, trajectories, scenario: str, seed: int, out: Path, command: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "results.csv")
-    text = (f"# {scenario}: {len(rows)} episodes\n\nRegenerate with:\n\n```\n{command}\n```\n\n"
+    policies = len({row.policy for row in rows})
+    text = (f"# {scenario}: {len(rows) // policies} episodes of each of {policies} policies\n\n"
+            f"Regenerate with:\n\n```\n{command}\n```\n\n"
             + summary_table(rows))
     (out / "summary.md").write_text(text)
     plot_metrics(rows, out / "metrics.png")
