@@ -429,8 +429,13 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
                                name_prefix="ppo"),
             evaluation,
         ])
-        where = (f"on mujoco.batch ({venv.venv.groups[0].nthread} threads), copies per N {venv.venv.copies}"
-                 if cfg.vec_env == "batched" else f"in {cfg.workers or 'no'} worker process(es)")
+        if cfg.vec_env == "batched":
+            vector = venv.venv
+            threads = (f"{vector.nthread} threads, one batch each" if vector.pooled
+                       else f"{vector.nthread} threads per batch")
+            where = f"on mujoco.batch ({threads}), copies per N {vector.copies}"
+        else:
+            where = f"in {cfg.workers or 'no'} worker process(es)"
         print(f"transport train: {cfg.n_envs} env copies, {venv.num_envs} slots, {where}, scenario "
               f"{cfg.scenario!r}, N in {cfg.n_range}, {remaining} timesteps to go, out {out}")
         model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None,

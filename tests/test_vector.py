@@ -117,8 +117,11 @@ def test_bad_actions_and_unsupported_configs_are_refused():
     bad[1, 3, 2] = np.nan
     with pytest.raises(ActionError, match="copy 1 robot 3"):
         group.step(bad)
+    # Both refused as the batch is built, not at its first reset.
     with pytest.raises(ConfigError, match="wheel_rolling_resistance"):
-        TransportBatch("mass-change", 8, 1, nthread=1).reset(seed=0)
+        TransportBatch("mass-change", 8, 1, nthread=1)
+    with pytest.raises(ConfigError, match=r"n_robots=3: paper draws no episode .* n_robots in \[8\]"):
+        TransportBatch("paper", 3, 2, nthread=1)
 
 
 def _release_all_but(env: TransportEnv, keep: int) -> np.ndarray:

@@ -204,6 +204,7 @@ class TransportBatch:
         self.frame_skip: int | None = None
         self.builds = 0  # TransportEnvs built (one per copy and config change)
         self.reseed(seed)
+        self._check_source(scenario)
         # Per-copy episode constants (rows refreshed at each reset).
         n = self.n
         self._fail_time = np.full((k, n), math.inf)
@@ -306,6 +307,20 @@ class TransportBatch:
         for field, value in zip(self._extent, shell.physics.payload_extent, strict=True):
             field[k] = value  # each copy's payload shape
         return shell
+
+    def _check_source(self, scenario) -> None:
+        """Refuse, now rather than at the first reset, a scenario that does not draw this N
+        in the seeds ``assign_copies`` looks at, or whose episodes the vector env cannot run."""
+        drawn = set()
+        for seed in range(ASSIGNMENT_SAMPLES):
+            config = self.source(seed)
+            if config.n_robots == self.n:
+                self._check(config)
+                return
+            drawn.add(config.n_robots)
+        name = scenario if isinstance(scenario, str) else getattr(scenario, "name", "the scenario")
+        raise ConfigError(f"n_robots={self.n}: {name} draws no episode with that N in seeds "
+                          f"0-{ASSIGNMENT_SAMPLES - 1}; it draws n_robots in {sorted(drawn)}")
 
     def _check(self, config: TransportConfig) -> None:
         if config.robot.wheel_rolling_resistance != 0.0:
@@ -580,7 +595,7 @@ class TransportVectorEnv(VectorEnv):
             duration, so the copies' episodes spread in phase (as ``agents.vec_env``).
         pool: step the batches of all groups at once on a pool of ``nthread`` threads,
             one thread per batch (default: when there are several groups); False steps
-            group after group, each batch on ``nthread`` threads.
+            group after group, each batch on ``nthread`` threads. ``pooled`` says which.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
@@ -597,6 +612,7 @@ class TransportVectorEnv(VectorEnv):
         # rather than each small batch handing its few copies to nthread threads in turn.
         if pool is None:
             pool = len(copies) > 1 and self.nthread > 1
+        self.pooled = bool(pool)
         self._pool = ThreadPoolExecutor(self.nthread) if pool else None
         per_batch = 1 if self._pool is not None else self.nthread
         self.groups: list[TransportBatch] = []
@@ -642,6 +658,9 @@ class TransportVectorEnv(VectorEnv):
             acts = [g._begin(actions[a:b].reshape(g.num_envs, g.n, -1))
                     for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
             jobs = [job for g, act in zip(self.groups, acts, strict=True) for job in g._physics_jobs(act)]
+            # All physics first, then all Python: finishing a group while the pool steps the
+            # others measured 1.07-1.2x slower, the pool's threads waiting for the GIL that the
+            # finishing main thread holds between their batches.
             for future in [self._pool.submit(job) for job in jobs]:
                 future.result()
             parts = [g._finish(act) for g, act in zip(self.groups, acts, strict=True)]
