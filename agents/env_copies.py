@@ -86,8 +86,8 @@ class ConfigSource:
     def __post_init__(self) -> None:
         lo, hi = self.n_range
         if not (MIN_ROBOTS <= lo <= hi <= MAX_ROBOTS):
-            raise ConfigError(f"n_range must satisfy {MIN_ROBOTS} <= min <= max <= {MAX_ROBOTS}, "
-                              f"got {self.n_range}")
+            raise ConfigError(f"n_range (transport train --robots MIN-MAX) must satisfy "
+                              f"{MIN_ROBOTS} <= min <= max <= {MAX_ROBOTS}, got {self.n_range}")
         object.__setattr__(self, "n_range", (int(lo), int(hi)))
         pairs = self.reward.items() if isinstance(self.reward, dict) else self.reward
         try:

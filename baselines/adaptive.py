@@ -488,6 +488,8 @@ class CalibratedFixedController(AdaptiveController):
         try:
             seconds = CALIBRATION_S if adapt_until_s is None else float(adapt_until_s)
         except ValueError:
-            raise ConfigError(f"calibrated:SECONDS needs a number of seconds, "
-                              f"got {adapt_until_s!r}") from None
+            seconds = math.nan
+        if not 0.0 <= seconds < math.inf:
+            raise ConfigError(f"calibrated:SECONDS needs a number of seconds in [0, inf), "
+                              f"got {adapt_until_s!r}")
         return super().for_env(env, adapt_until_s=seconds, **kwargs)

@@ -47,7 +47,8 @@ def test_unknown_policy_and_scenario_are_clear_errors(capsys):
 
 @pytest.mark.parametrize(("spec", "message"), [
     ("adaptive:bogus", "unknown gain preset 'bogus'"),
-    ("calibrated:soon", "calibrated:SECONDS needs a number of seconds, got 'soon'"),
+    ("calibrated:soon", "calibrated:SECONDS needs a number of seconds in [0, inf), got 'soon'"),
+    ("calibrated:-3", "calibrated:SECONDS needs a number of seconds in [0, inf), got '-3'"),
     ("ppo:no/such/model.zip", "ppo: no model file at 'no/such/model.zip'"),
 ])
 def test_a_bad_policy_argument_is_a_configuration_error_not_a_traceback(capsys, spec, message):

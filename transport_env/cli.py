@@ -133,9 +133,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             frames.append(env.render())
         counter["k"] += 1
 
+    make_policy = load_policy(args.policy)  # a bad spec fails before anything is announced
     print(f"transport demo: policy {args.policy!r}, scenario {args.scenario!r}, seed {args.seed}, "
           f"N={config.n_robots}, {config.duration_s:g} s simulated")
-    result = run_episode(load_policy(args.policy), config, args.seed, record=True,
+    result = run_episode(make_policy, config, args.seed, record=True,
                          frame_callback=grab if args.video else None)
     traj, metrics = result.trajectory, result.metrics.as_dict()
     plot_trajectories({args.policy: traj}, out / "trajectories.png",

@@ -162,8 +162,9 @@ def plot_time_series(traj: Trajectory, path: str | Path, window_s: float = TIME_
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    fig.suptitle("Manifold errors (left) and robot states (right), one line per robot"
-                 if has_s else "Robot states, one line per robot")
+    shown = "the whole episode" if keep.all() else f"the first {window_s:g} s of {traj.time[-1]:.4g} s"
+    fig.suptitle(("Manifold errors (left) and robot states (right), one line per robot"
+                  if has_s else "Robot states, one line per robot") + f"; {shown}")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
