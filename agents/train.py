@@ -431,8 +431,9 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
         ])
         if cfg.vec_env == "batched":
             vector = venv.venv
-            threads = (f"{vector.nthread} threads, one batch each" if vector.pooled
-                       else f"{vector.nthread} threads per batch")
+            groups = len(vector.groups)
+            threads = (f"{groups} groups of one N on a pool of {vector.nthread} threads" if vector.pooled
+                       else f"{groups} group(s) of one N, {vector.nthread} threads per batch")
             where = f"on mujoco.batch ({threads}), copies per N {vector.copies}"
         else:
             where = f"in {cfg.workers or 'no'} worker process(es)"

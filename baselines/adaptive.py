@@ -488,8 +488,7 @@ class CalibratedFixedController(AdaptiveController):
         try:
             seconds = CALIBRATION_S if adapt_until_s is None else float(adapt_until_s)
         except ValueError:
-            seconds = math.nan
-        if not 0.0 <= seconds < math.inf:
-            raise ConfigError(f"calibrated:SECONDS needs a number of seconds in [0, inf), "
-                              f"got {adapt_until_s!r}")
+            raise ConfigError(f"calibrated:SECONDS needs a number of seconds, "
+                              f"got {adapt_until_s!r}") from None
+        check_range("calibrated:SECONDS", seconds, 0.0, math.inf)
         return super().for_env(env, adapt_until_s=seconds, **kwargs)

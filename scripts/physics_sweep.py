@@ -169,21 +169,39 @@ def outcomes(paper_seeds, robust_seeds) -> dict:
 def table(results: dict) -> str:
     """The sweep as a markdown table: costs from the interleaved ``--costs`` rounds, as
     multiples of the baseline's; outcomes compared seed by seed with the baseline."""
+    settings = [name for name in results if not name.startswith("_")]
+    costs = results.get("_costs_interleaved", {})
+    missing = [name for name in ["baseline", *settings] if name not in results or name not in costs]
+    if missing:
+        raise SystemExit(f"the record lacks the sweep or the --costs of {sorted(set(missing))}: "
+                         f"run them first (module docstring)")
     base = results["baseline"]
-    costs = results["_costs_interleaved"]
     lines = ["| setting | what | raw physics cost (x baseline) | env step cost (x baseline) | fidelity tests "
-             "| arm past its limit under full torque, deg | adaptive outcomes as at 2 ms |",
+             "| arm past its limit under full torque, deg | adaptive outcomes the same as the baseline's |",
              "|---|---|---|---|---|---|---|"]
-    for name, row in results.items():
-        if name.startswith("_"):
-            continue
-        same = sum(row["outcomes"][k][:2] == base["outcomes"][k][:2] for k in base["outcomes"])
+    for name in settings:
+        row = results[name]
+        seeds = base["outcomes"]
+        same = sum(row["outcomes"][k][:2] == seeds[k][:2] for k in seeds)
+        gained = sum(row["outcomes"][k][0] and not seeds[k][0] for k in seeds)
+        lost = sum(seeds[k][0] and not row["outcomes"][k][0] for k in seeds)
+        moves = ", ".join(f"{sign}{count} converged" for sign, count in (("+", gained), ("-", lost)) if count)
+        moves = f" ({moves})" if moves else ""
         raw, env = (costs[name][key] / costs["baseline"][key]
                     for key in ("raw_ms_per_sim_s", "env_ms_per_sim_s"))
         lines.append(f"| {name} | {DESCRIPTIONS[name]} | {raw:.2f} | {env:.2f} | "
                      f"{'pass' if row['fidelity_tests_exit_code'] == 0 else 'FAIL'} | "
-                     f"{row['arm_overshoot_deg']:+.2f} | {same}/{len(base['outcomes'])} |")
+                     f"{row['arm_overshoot_deg']:+.2f} | {same}/{len(seeds)}{moves} |")
     return "\n".join(lines)
+
+
+def _record(path: str) -> dict:
+    """The sweep's record so far ({} if there is none yet)."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        return {}
 
 
 def main() -> int:
@@ -198,8 +216,7 @@ def main() -> int:
     parser.add_argument("--robust-seeds", type=int, default=8)
     args = parser.parse_args()
     if args.table:
-        with open(args.out) as f:
-            print(table(json.load(f)))
+        print(table(_record(args.out)))
         return 0
     if args.costs:
         # One setting after another in each round, so that the machine's load hits all alike.
@@ -212,17 +229,13 @@ def main() -> int:
         medians = {name: {key: float(np.median([c[key] for c in rows])) for key in rows[0]}
                    for name, rows in samples.items()}
         print(json.dumps(medians, indent=1))
-        with open(args.out) as f:
-            results = json.load(f)
-        results["_costs_interleaved"] = medians
+        results = _record(args.out)
+        # Per setting: a later --costs over some settings keeps the others' costs.
+        results["_costs_interleaved"] = {**results.get("_costs_interleaved", {}), **medians}
         with open(args.out, "w") as f:
             json.dump(results, f, indent=1)
         return 0
-    try:  # keep the settings not run now, and the costs
-        with open(args.out) as f:
-            results = json.load(f)
-    except FileNotFoundError:
-        results = {}
+    results = _record(args.out)  # keeps the settings not run now, and the costs
     for name in args.settings.split(","):
         setting = SETTINGS[name]
         start = time.perf_counter()

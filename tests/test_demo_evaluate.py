@@ -47,8 +47,8 @@ def test_unknown_policy_and_scenario_are_clear_errors(capsys):
 
 @pytest.mark.parametrize(("spec", "message"), [
     ("adaptive:bogus", "unknown gain preset 'bogus'"),
-    ("calibrated:soon", "calibrated:SECONDS needs a number of seconds in [0, inf), got 'soon'"),
-    ("calibrated:-3", "calibrated:SECONDS needs a number of seconds in [0, inf), got '-3'"),
+    ("calibrated:soon", "calibrated:SECONDS needs a number of seconds, got 'soon'"),
+    ("calibrated:-3", "calibrated:SECONDS must be in [0.0, inf], got -3.0"),
     ("ppo:no/such/model.zip", "ppo: no model file at 'no/such/model.zip'"),
 ])
 def test_a_bad_policy_argument_is_a_configuration_error_not_a_traceback(capsys, spec, message):
@@ -80,9 +80,15 @@ def test_counts_below_one_are_refused_by_name(capsys, argv):
     assert f"argument {option}: must be an integer >= 1" in capsys.readouterr().err
 
 
-def test_a_closed_pipe_ends_the_command_without_a_traceback():
-    """``transport info --xml | head``: the reader is gone before the command writes."""
-    child = subprocess.Popen([sys.executable, "-m", "transport_env.cli", "info", "--xml"],
+@pytest.mark.parametrize("argv", [["info", "--xml"], ["scenarios"]])
+@pytest.mark.parametrize("buffered", [True, False])
+def test_a_closed_pipe_ends_the_command_without_a_traceback(argv, buffered):
+    """``transport info --xml | head``: the reader is gone before the command writes. A
+    short output (``scenarios``) through a buffered stdout fails only at the last flush."""
+    env = {k: v for k, v in os.environ.items() if not (buffered and k == "PYTHONUNBUFFERED")}
+    if not buffered:
+        env["PYTHONUNBUFFERED"] = "1"
+    child = subprocess.Popen([sys.executable, "-m", "transport_env.cli", *argv], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     child.stdout.close()  # long before the child has imported MuJoCo and written anything
     err = child.stderr.read().decode()
@@ -90,11 +96,40 @@ def test_a_closed_pipe_ends_the_command_without_a_traceback():
     assert err == ""
 
 
-def test_evaluation_commands_give_torch_one_thread():
-    """The CLI's evaluation commands and compare's workers call this before any policy
-    loads torch; in a fresh process it must leave torch with one intra-op thread."""
+def test_evaluation_commands_give_torch_one_thread(monkeypatch, tmp_path):
+    """Every evaluation command calls single_threaded_inference before it loads a policy,
+    and in a fresh process that leaves torch with one intra-op thread."""
+    import transport_env.benchmark.compare as compare
+
+    calls = []
+    monkeypatch.setattr(compare, "single_threaded_inference", lambda: calls.append(1))
+    for argv in (["demo", "--policy", "zero", "--duration", "0.05", "--out", str(tmp_path / "d")],
+                 ["evaluate", "--policy", "zero", "--scenario", "paper", "--json", str(tmp_path / "e.json")],
+                 ["compare", "--policies", "zero", "--scenario", "paper", "--episodes", "1", "--no-progress",
+                  "--out", str(tmp_path / "c")],
+                 ["report", "--policies", "zero", "--scenarios", "paper:1", "--no-progress",
+                  "--out", str(tmp_path / "r")]):
+        before = len(calls)
+        assert main(argv) == 0
+        assert len(calls) == before + 1, argv[0]
     code = ("from transport_env.benchmark.compare import single_threaded_inference\n"
             "single_threaded_inference()\nimport torch\nprint(torch.get_num_threads())")
     env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "1"
+
+
+def test_a_bad_policy_argument_fails_before_the_demo_makes_anything(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--policy", "calibrated:-3", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert "calibrated:SECONDS must be in" in captured.err
+    assert "transport demo:" not in captured.out and not out.exists()
+
+
+@pytest.mark.parametrize(("policies", "message"), [(",", "give at least one policy"),
+                                                   ("zero,zero", "['zero'] listed more than once")])
+def test_compare_refuses_no_policy_and_a_policy_twice(tmp_path, capsys, policies, message):
+    assert main(["compare", "--policies", policies, "--scenario", "paper", "--episodes", "1",
+                 "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err

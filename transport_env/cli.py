@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import select
 import sys
 from pathlib import Path
 
@@ -115,15 +116,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from transport_env.benchmark.compare import single_threaded_inference
     from transport_env.benchmark.evaluation import run_episode
     from transport_env.benchmark.plots import plot_time_series, plot_trajectories
-    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.registry import checked_policy
     from transport_env.benchmark.scenarios import get_scenario
     single_threaded_inference()
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     config = get_scenario(args.scenario).config(args.seed)
     if args.duration is not None:
         config = config.replace(duration_s=args.duration)
+    make_policy = checked_policy(args.policy, config)  # a bad spec fails before anything is made
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     frames = []
     frame_every = max(1, round(1.0 / (VIDEO_FPS / VIDEO_SPEEDUP) / config.control_dt))
     counter = {"k": 0}
@@ -133,7 +135,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
             frames.append(env.render())
         counter["k"] += 1
 
-    make_policy = load_policy(args.policy)  # a bad spec fails before anything is announced
     print(f"transport demo: policy {args.policy!r}, scenario {args.scenario!r}, seed {args.seed}, "
           f"N={config.n_robots}, {config.duration_s:g} s simulated")
     result = run_episode(make_policy, config, args.seed, record=True,
@@ -169,13 +170,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from transport_env.benchmark.compare import single_threaded_inference
     from transport_env.benchmark.evaluation import evaluate, summary
-    from transport_env.benchmark.registry import load_policy
+    from transport_env.benchmark.registry import checked_policy
     from transport_env.benchmark.scenarios import get_scenario
     single_threaded_inference()
 
     scenario = get_scenario(args.scenario)
     seeds = range(args.seed, args.seed + args.episodes)
-    results = evaluate(load_policy(args.policy), ((s, scenario.config(s)) for s in seeds))
+    make_policy = checked_policy(args.policy, scenario.config(args.seed))
+    results = evaluate(make_policy, ((s, scenario.config(s)) for s in seeds))
     episodes = [r.metrics.as_dict() for r in results]  # every metric (metrics.METRICS)
     _write_json({"summary": summary(results), "episodes": episodes}, args.json)
     return 0
@@ -379,15 +381,28 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()  # here, so that a reader gone away is met below and not at exit
+        return code
     except ConfigError as exc:
         print(f"transport: configuration error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
-        # The reader went away (transport info --xml | head): stop quietly, and point
-        # stdout at devnull so that the interpreter's last flush does not raise again.
+        if not _stdout_gone():
+            raise  # some other pipe: not ours to hide
+        # The reader of stdout went away (transport info --xml | head): stop quietly, and
+        # point stdout at devnull so that the interpreter's last flush does not raise again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+
+
+def _stdout_gone() -> bool:
+    """Is stdout a pipe whose reader has closed it? (A pipe's write end polls POLLERR then.)"""
+    if not hasattr(select, "poll"):  # not on Linux or macOS: assume it was stdout
+        return True
+    poller = select.poll()
+    poller.register(sys.stdout.fileno(), select.POLLOUT)
+    return any(event & select.POLLERR for _, event in poller.poll(0))
 
 
 if __name__ == "__main__":

@@ -309,8 +309,15 @@ class TransportBatch:
         return shell
 
     def _check_source(self, scenario) -> None:
-        """Refuse, now rather than at the first reset, a scenario that does not draw this N
-        in the seeds ``assign_copies`` looks at, or whose episodes the vector env cannot run."""
+        """Refuse now, rather than at the first reset, a scenario that draws no episode of
+        this N in the seeds ``assign_copies`` looks at (so an N rarer than 1 in
+        ``ASSIGNMENT_SAMPLES`` is refused too), or whose first such episode the vector env
+        cannot run (each later one is checked as it is drawn)."""
+        if isinstance(scenario, TransportConfig):
+            if scenario.n_robots != self.n:
+                raise ConfigError(f"n_robots={self.n}: the config has n_robots={scenario.n_robots}")
+            self._check(scenario)
+            return
         drawn = set()
         for seed in range(ASSIGNMENT_SAMPLES):
             config = self.source(seed)
@@ -619,7 +626,7 @@ class TransportVectorEnv(VectorEnv):
         start = 0
         for n in sorted(copies):
             fractions = ((start + np.arange(copies[n]) + 1) / total if stagger else None)
-            self.groups.append(TransportBatch(source, n, copies[n], seed, per_batch, start, fractions))
+            self.groups.append(TransportBatch(scenario, n, copies[n], seed, per_batch, start, fractions))
             start += copies[n]
         self.n_copies = total
         self.copies = dict(copies)

@@ -21,8 +21,9 @@ from tqdm import tqdm
 from transport_env.benchmark.evaluation import run_episode
 from transport_env.benchmark.metrics import METRICS, EpisodeMetrics, Trajectory
 from transport_env.benchmark.plots import plot_metrics, plot_trajectories
-from transport_env.benchmark.registry import load_policy
+from transport_env.benchmark.registry import checked_policy, load_policy
 from transport_env.benchmark.scenarios import get_scenario
+from transport_env.errors import ConfigError
 
 CSV_FIELDS = ("policy", "seed", "n_robots", *(name for name in METRICS if name != "seed"), "wall_time_s")
 """The columns of ``results.csv``: the episode's policy, seed and N, every metric, the wall time."""
@@ -48,8 +49,12 @@ def single_threaded_inference() -> None:
     """One intra-op thread for torch in this process, now or whenever it loads torch,
     unless ``OMP_NUM_THREADS`` says otherwise. A learned policy's forward pass over one
     team is far too small to split, and on a busy machine threads that wait for each
-    other cost more than the pass: ``compare --workers 2`` with ``ppo`` ran 3x slower on
-    torch's default of a thread per core."""
+    other cost more than the pass: ``compare --workers 2`` with ``ppo`` ran 2.7-2.9x
+    slower on torch's default of a thread per core (docs/performance.md).
+
+    Process-wide, and for good: it sets ``OMP_NUM_THREADS`` in ``os.environ``, which
+    child processes inherit. The CLI's evaluation commands and ``compare``'s workers
+    call it; library code that only evaluates may too, training code should not."""
     if "OMP_NUM_THREADS" in os.environ:
         return
     os.environ["OMP_NUM_THREADS"] = "1"
@@ -68,9 +73,16 @@ def _run(task: tuple[str, str, int, bool]) -> tuple[EpisodeRow, Trajectory | Non
 def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers: int = 1,
                    progress: bool = True, trajectory_seed: int | None = None):
     """Rows for every policy x seed (in that order) and the trajectories of ``trajectory_seed``."""
-    for spec in policies:  # fail fast, before any worker starts
-        load_policy(spec)
-    get_scenario(scenario)
+    if not policies:
+        raise ConfigError("policies: give at least one policy spec")
+    twice = sorted({p for p in policies if policies.count(p) > 1})
+    if twice:
+        raise ConfigError(f"policies: {twice} listed more than once")
+    if not seeds:
+        raise ConfigError("seeds: give at least one episode seed")
+    first = get_scenario(scenario).config(seeds[0])
+    for spec in policies:  # fail fast, on the first episode's config, before any worker starts
+        checked_policy(spec, first)
     tasks = [(p, scenario, s, s == trajectory_seed) for p in policies for s in seeds]
     bar = tqdm(total=len(tasks), unit="episode", desc="compare", disable=not progress)
     outputs = []
@@ -163,7 +175,9 @@ def write_report(rows, trajectories, scenario: str, seed: int, out: Path, comman
     out.mkdir(parents=True, exist_ok=True)
     write_csv(rows, out / "results.csv")
     policies = len({row.policy for row in rows})
-    text = (f"# {scenario}: {len(rows) // policies} episodes of each of {policies} policies\n\n"
+    episodes = len(rows) // policies
+    text = (f"# {scenario}: {episodes} episode{'s' * (episodes != 1)} of each of {policies} "
+            f"polic{'ies' if policies != 1 else 'y'}\n\n"
             f"Regenerate with:\n\n```\n{command}\n```\n\n"
             + summary_table(rows))
     (out / "summary.md").write_text(text)

@@ -57,6 +57,21 @@ def _factory(target, arg: str | None) -> PolicyFactory:
     return make
 
 
+def checked_policy(spec: str, config) -> PolicyFactory:
+    """``load_policy(spec)``, and the policy built once on an env of ``config``, so that a
+    spec's argument (``calibrated:-3``, ``ppo:PATH`` of a model for another observation,
+    ``adaptive:bogus``) is refused before a run starts rather than in its first episode."""
+    from transport_env.env import TransportEnv
+
+    make = load_policy(spec)
+    env = TransportEnv(config)
+    try:
+        make(env)
+    finally:
+        env.close()
+    return make
+
+
 def load_policy(spec: str) -> PolicyFactory:
     name, _, arg = spec.partition(":")
     known = registered_policies()
