@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from transport_env.errors import ConfigError
 from transport_env.task import REWARD_TERMS
 
 Series = tuple[np.ndarray, np.ndarray]  # (timesteps, values)
@@ -118,6 +120,11 @@ def plot_training(run_dirs, path: str | Path, title: str | None = None, until: i
 
     plt = pyplot()
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]
+    for d in run_dirs:
+        if not d.is_dir():
+            raise ConfigError(f"run_dirs: {str(d)!r} is not a folder (the --out of a transport train run)")
+        if not read_scalar_launches(d) and not read_evaluation_launches(d):
+            raise ConfigError(f"run_dirs: {str(d)!r} holds no training logs (no tb/ events, no evaluations)")
     scalars = stitch([{**launch, **reward_per_step(launch)}
                       for d in run_dirs for launch in read_scalar_launches(d)])
     eval_launches = [launch for d in run_dirs for launch in read_evaluation_launches(d)]
@@ -187,7 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--title")
     parser.add_argument("--until", type=int, metavar="TIMESTEPS", help="draw nothing after this timestep")
     args = parser.parse_args(argv)
-    plot_training(args.run_dirs, args.out, args.title, args.until)
+    try:
+        plot_training(args.run_dirs, args.out, args.title, args.until)
+    except ConfigError as exc:
+        print(f"agents.curves: {exc}", file=sys.stderr)
+        return 2
     print(f"wrote {args.out}")
     return 0
 

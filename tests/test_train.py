@@ -106,6 +106,11 @@ def test_training_curves_png(smoke_run, tmp_path):
     assert np.all(np.diff(scalar_steps) > 0)
     assert curves_main([str(out), str(tmp_path / "curves.png")]) == 0
     assert (tmp_path / "curves.png").stat().st_size > 20_000
+    # A folder that is not a run is refused, not drawn as four empty axes.
+    (tmp_path / "empty").mkdir()
+    for bad in (tmp_path / "missing", tmp_path / "empty"):
+        assert curves_main([str(bad), str(tmp_path / "bad.png")]) == 2
+    assert not (tmp_path / "bad.png").exists()
 
 
 def test_a_fresh_run_refuses_to_overwrite(smoke_run):
