@@ -28,6 +28,8 @@ from transport_env import ActionError, ConfigError, TransportConfig
     ({"control_dt": 0.02}, r"control_dt must be in"),
     ({"control_dt": 0.005, "physics_dt": 0.002}, r"whole multiple"),
     ({"obs_noise": -0.1}, r"obs_noise must be in"),
+    # Below the floor's coefficient a tyre's would not take effect (MuJoCo takes the larger).
+    ({"robot": {"wheel_friction": 0.5}}, r"robot.wheel_friction must be in \[1.0, inf\]"),
 ])
 def test_bad_config_values_are_refused_with_the_field_named(fields, match):
     with pytest.raises(ConfigError, match=match):

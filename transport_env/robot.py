@@ -47,6 +47,11 @@ about 0.05, a tyre on hard floor 0.01."""
 MIN_PART_MASS = 1e-3
 """kg. Lightest accepted robot part (``wheel_mass``, ``core_mass``, ``arm_mass``): MuJoCo
 refuses a moving body whose mass or inertia is below mjMINVAL."""
+FLOOR_FRICTION = 1.0
+"""Sliding friction coefficient of the floor. MuJoCo gives a contact the larger of its two
+geoms' coefficients, so a tyre (``RobotSpec.wheel_friction``) below this would not take
+effect; the spec refuses one."""
+
 MIN_PART_SIZE = 1e-3
 """m. Smallest accepted robot dimension (radii, track, widths, arm length, chassis half
 sizes): at a few orders below it a part's inertia fails MuJoCo's checks (a flat chassis
@@ -85,7 +90,8 @@ class RobotSpec:
         arm_torque_limit: torque limit of the arm motor, N m.
         wheel_damping: viscous friction of each wheel axle, N m s/rad.
         arm_damping: viscous friction of the arm joint, N m s/rad.
-        wheel_friction: sliding friction coefficient of the tyres on the floor.
+        wheel_friction: sliding friction coefficient of the tyres on the floor, at least
+            the floor's own ``FLOOR_FRICTION`` (1.0): MuJoCo takes the larger of the two.
         wheel_rolling_resistance: rolling-resistance coefficient ``C_rr`` of the drive
             wheels, dimensionless, in [0, 0.2]. Each wheel feels a moment
             ``C_rr * r * F_n`` against its rolling, ``F_n`` being its normal load, so
@@ -126,6 +132,10 @@ class RobotSpec:
             check_body(f"robot.{name}", getattr(self, name), MIN_PART_SIZE)
         for name in ("wheel_torque_limit", "arm_torque_limit", "wheel_friction", "payload_capacity"):
             check_positive(f"robot.{name}", getattr(self, name))
+        if self.wheel_friction < FLOOR_FRICTION:
+            raise ConfigError(f"robot.wheel_friction must be in [{FLOOR_FRICTION}, inf] (the floor's "
+                              f"coefficient: MuJoCo takes the larger of the two), "
+                              f"got {self.wheel_friction!r}")
         for name in ("wheel_damping", "arm_damping"):
             check_range(f"robot.{name}", getattr(self, name), 0.0, math.inf)
         check_range("robot.wheel_rolling_resistance", self.wheel_rolling_resistance, 0.0,

@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 from transport_env.config import TransportConfig
-from transport_env.robot import GRAVITY, RobotSpec
+from transport_env.robot import FLOOR_FRICTION, GRAVITY, RobotSpec
 
 PAYLOAD_THICKNESS = 0.02
 """m. The payload is a plate whose mid-plane is the grasp plane."""
@@ -244,7 +244,7 @@ def build_xml(config: TransportConfig) -> str:
   </default>
   <worldbody>
     <light name="sun" pos="0 0 6" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="grid" friction="1 0.005 0.0001"
+    <geom name="floor" type="plane" size="0 0 0.05" material="grid" friction="{FLOOR_FRICTION} 0.005 0.0001"
           {_FLOOR_BITS}/>
     <camera name="overview" pos="0 -6 6" xyaxes="1 0 0 0 0.7 0.7"/>
 {payload_body}{robots}
