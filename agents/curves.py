@@ -120,14 +120,16 @@ def plot_training(run_dirs, path: str | Path, title: str | None = None, until: i
 
     plt = pyplot()
     run_dirs = [Path(run_dirs)] if isinstance(run_dirs, str | Path) else [Path(d) for d in run_dirs]
+    scalar_launches, eval_launches = [], []
     for d in run_dirs:
         if not d.is_dir():
             raise ConfigError(f"run_dirs: {str(d)!r} is not a folder (the --out of a transport train run)")
-        if not read_scalar_launches(d) and not read_evaluation_launches(d):
+        scalars_here, evals_here = read_scalar_launches(d), read_evaluation_launches(d)
+        if not scalars_here and not evals_here:
             raise ConfigError(f"run_dirs: {str(d)!r} holds no training logs (no tb/ events, no evaluations)")
-    scalars = stitch([{**launch, **reward_per_step(launch)}
-                      for d in run_dirs for launch in read_scalar_launches(d)])
-    eval_launches = [launch for d in run_dirs for launch in read_evaluation_launches(d)]
+        scalar_launches += scalars_here
+        eval_launches += evals_here
+    scalars = stitch([{**launch, **reward_per_step(launch)} for launch in scalar_launches])
     evals = stitch(eval_launches)
     # Where a launch resumed: a reward kernel or the evaluation episodes may change there.
     resumed = [_start(launch) for launch in eval_launches[1:]]
