@@ -176,6 +176,16 @@ def _init_ray(settings: RLlibSettings) -> None:
         return
     if settings.address is not None:
         ray.init(address=settings.address, log_to_driver=False)
+        # Each runner and learner takes one CPU; on a cluster with fewer, RLlib waits for
+        # actors that can never be placed, without a word.
+        needed = settings.num_env_runners + settings.num_learners
+        cpus = int(ray.cluster_resources().get("CPU", 0))
+        if cpus < needed:
+            ray.shutdown()
+            raise ConfigError(f"the Ray cluster at {settings.address} has {cpus} CPU(s); "
+                              f"num_env_runners={settings.num_env_runners} and "
+                              f"num_learners={settings.num_learners} need {needed} (one each): start "
+                              f"more nodes (docs/scaling.md) or ask for fewer")
     else:
         # Sized to this machine, but never below the runners asked for (each takes 1 CPU);
         # logical CPUs above the cores only oversubscribe them.
@@ -184,13 +194,25 @@ def _init_ray(settings: RLlibSettings) -> None:
 
 
 def env_runner_placement() -> dict[str, Any]:
-    """Node ids of the live env runners and of the cluster's live nodes (Ray's state API)."""
+    """Node ids of the live env runners and of the cluster's live nodes (Ray's state API),
+    or None for both, with the reason, where the state API does not answer (a cluster
+    started without its dashboard): a report, which must not stop the run."""
     from ray.util.state import list_actors, list_nodes
+    from ray.util.state.exception import RayStateApiException
 
-    runners = [a for a in list_actors(filters=[("state", "=", "ALIVE")], limit=10_000)
-               if a.class_name.endswith("EnvRunner")]
-    nodes = [n.node_id for n in list_nodes(filters=[("state", "=", "ALIVE")])]
+    try:
+        runners = [a for a in list_actors(filters=[("state", "=", "ALIVE")], limit=10_000)
+                   if a.class_name.endswith("EnvRunner")]
+        nodes = [n.node_id for n in list_nodes(filters=[("state", "=", "ALIVE")])]
+    except RayStateApiException as exc:
+        return {"env_runner_nodes": None, "nodes": None, "unavailable": f"{type(exc).__name__}: {exc}"}
     return {"env_runner_nodes": sorted(a.node_id for a in runners), "nodes": sorted(nodes)}
+
+
+def _placement_text(placement: dict[str, Any]) -> str:
+    if placement["nodes"] is None:
+        return "placement unknown (Ray's state API did not answer)"
+    return f"on {len(set(placement['env_runner_nodes']))} of {len(placement['nodes'])} node(s)"
 
 
 def _finite(value) -> bool:
@@ -338,8 +360,7 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
         print(f"transport train --engine rllib: {settings.num_env_runners} env runner(s) x "
               f"{settings.envs_per_runner} env(s), {settings.num_learners or 'local'} learner(s), "
               f"scenario {cfg.scenario!r}, N in {cfg.n_range}, from {timesteps} to "
-              f"{cfg.total_timesteps} agent steps, out {out}; env runners on "
-              f"{len(set(placement['env_runner_nodes']))} of {len(placement['nodes'])} node(s)")
+              f"{cfg.total_timesteps} agent steps, out {out}; env runners {_placement_text(placement)}")
         run.evaluate_reference()
         run.evaluate(timesteps)  # at the start, and at a resume's checkpoint
         next_eval = (timesteps // cfg.eval_freq + 1) * cfg.eval_freq

@@ -248,6 +248,25 @@ def test_resume_continues_the_timestep_count_and_reproduces_the_first_evaluation
     assert (out / f"train_config_resume_{at}.json").is_file()
 
 
+def test_placement_is_reported_unknown_when_the_state_api_does_not_answer(monkeypatch):
+    """A cluster started without its dashboard has no state API; the run goes on."""
+    import ray.util.state
+    from ray.util.state.exception import ServerUnavailable
+
+    from agents import rllib_train
+
+    def unavailable(*args, **kwargs):
+        raise ServerUnavailable("Failed to make request to http://127.0.0.1:8265/api/v0/actors")
+
+    monkeypatch.setattr(ray.util.state, "list_actors", unavailable)
+    placement = rllib_train.env_runner_placement()
+    assert placement["nodes"] is None and placement["env_runner_nodes"] is None
+    assert "ServerUnavailable" in placement["unavailable"]
+    assert rllib_train._placement_text(placement) == "placement unknown (Ray's state API did not answer)"
+    assert rllib_train._placement_text({"env_runner_nodes": ["a", "a"], "nodes": ["a", "b"]}) == \
+        "on 1 of 2 node(s)"
+
+
 MULTI_NODE_DRIVER = """
 import json, sys
 from ray.cluster_utils import Cluster
@@ -267,7 +286,8 @@ finally:
 def test_two_node_cluster_runs_env_runners_on_both_nodes(tmp_path):
     """A head and one worker node, each its own raylet, on loopback; ``transport train
     --address`` joins it; the env runners' nodes come from Ray's state API; the cluster is
-    shut down whatever happens."""
+    shut down whatever happens. Asked for more runners than the cluster has CPUs, the run
+    is refused at once instead of waiting for actors that cannot be placed."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_DEDUP_LOGS": "0"}
     cluster = subprocess.Popen([sys.executable, "-c", MULTI_NODE_DRIVER], stdin=subprocess.PIPE,
                                stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
@@ -277,6 +297,12 @@ def test_two_node_cluster_runs_env_runners_on_both_nodes(tmp_path):
             line = cluster.stdout.readline()
         address = json.loads(line)["address"]
         assert address.startswith("127.0.0.1:")
+        too_many = subprocess.run(
+            [sys.executable, "-m", "transport_env.cli", "train", "--engine", "rllib", "--smoke",
+             "--out", str(tmp_path / "too_many"), "--address", address, "--num-env-runners", "3"],
+            env=env, cwd=ROOT, capture_output=True, text=True, timeout=180)
+        assert too_many.returncode == 2, too_many.stderr[-3000:]
+        assert "has 2 CPU(s); num_env_runners=3 and num_learners=0 need 3" in too_many.stderr
         out = tmp_path / "multi"
         train = subprocess.run(
             [sys.executable, "-m", "transport_env.cli", "train", "--engine", "rllib", "--smoke",
