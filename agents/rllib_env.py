@@ -1,7 +1,7 @@
 """``TransportMultiAgentEnv``: the transport env as an RLlib ``MultiAgentEnv`` (new API stack).
 
-RLlib's own ``ParallelPettingZooEnv`` wrapper works on ``transport_v0`` with two faults
-(``render()`` raises ``TypeError``; ``possible_agents`` comes back as a shuffled list),
+RLlib's own ``ParallelPettingZooEnv`` wrapper works on this env with two faults (seen on
+``transport_v0``) (``render()`` raises ``TypeError``; ``possible_agents`` comes back as a shuffled list),
 and it cannot change N between episodes. This adapter:
 
 * keeps ``possible_agents`` ordered (``robot_0 .. robot_{max N - 1}``); each episode's

@@ -1,7 +1,7 @@
 """``RLlibPolicy``: a shared RLlib RLModule as a ``transport_env.Policy`` (``rllib:PATH``).
 
 ``PATH`` is a checkpoint folder written by ``transport train --engine rllib`` (an
-``Algorithm.save_to_path`` folder: ``DIR/checkpoint`` or ``DIR/checkpoints/rllib_<T>``),
+``Algorithm.save_to_path`` folder: ``DIR/checkpoint`` or ``DIR/checkpoints/rllib_<T>_steps``),
 or the folder of the module itself inside one
 (``.../learner_group/learner/rl_module/shared``). The module is loaded with
 ``RLModule.from_checkpoint``, without starting Ray. Every robot runs it on its own

@@ -9,7 +9,7 @@ with every robot mapped to one RLModule (``"shared"``), and writes into ``cfg.ou
                                 terms (episode_terms/), N and episode ends (episode/),
                                 evaluation (eval/, eval_reference/), losses (learner/),
                                 throughput (time/)
-    checkpoints/rllib_<T>/      ``Algorithm.save_to_path`` every ``checkpoint_freq``
+    checkpoints/rllib_<T>_steps/  ``Algorithm.save_to_path`` every ``checkpoint_freq``
     checkpoint/                 the final checkpoint (``rllib:DIR/checkpoint`` loads it)
     evaluations.jsonl           every evaluation, as the SB3 engine writes it
     summary.json                timesteps, throughput, the last evaluation, and where the

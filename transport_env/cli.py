@@ -354,7 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")
     p.add_argument("--out", help="output folder (default runs/ppo)")
-    p.add_argument("--timesteps", type=int, help="total timesteps from the run's start (slot steps)")
+    p.add_argument("--timesteps", type=int, help="total timesteps from the run's start (slot steps; "
+                   "agent steps with --engine rllib)")
     p.add_argument("--seed", type=int, help="the run's seed (default 0)")
     p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
     p.add_argument("--robots", help="N range, e.g. 2-8")
