@@ -1,8 +1,8 @@
 """``TransportMultiAgentEnv``: the transport env as an RLlib ``MultiAgentEnv`` (new API stack).
 
-RLlib's own ``ParallelPettingZooEnv`` wrapper works on this env with two faults (seen on
-``transport_v0``) (``render()`` raises ``TypeError``; ``possible_agents`` comes back as a shuffled list),
-and it cannot change N between episodes. This adapter:
+RLlib's own ``ParallelPettingZooEnv`` wrapper works on this env with two faults, seen on
+``transport_v0``: ``render()`` raises ``TypeError``, and ``possible_agents`` comes back as a
+shuffled list. It also cannot change N between episodes. This adapter:
 
 * keeps ``possible_agents`` ordered (``robot_0 .. robot_{max N - 1}``); each episode's
   ``agents`` are the first N of them;

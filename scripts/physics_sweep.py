@@ -175,13 +175,12 @@ def table(results: dict) -> str:
     if missing:
         raise SystemExit(f"the record lacks the sweep or the --costs of {sorted(set(missing))}: "
                          f"run them first (module docstring)")
-    base = results["baseline"]
+    seeds = results["baseline"]["outcomes"]
     lines = ["| setting | what | raw physics cost (x baseline) | env step cost (x baseline) | fidelity tests "
              "| arm past its limit under full torque, deg | adaptive outcomes the same as the baseline's |",
              "|---|---|---|---|---|---|---|"]
     for name in settings:
         row = results[name]
-        seeds = base["outcomes"]
         same = sum(row["outcomes"][k][:2] == seeds[k][:2] for k in seeds)
         gained = sum(row["outcomes"][k][0] and not seeds[k][0] for k in seeds)
         lost = sum(seeds[k][0] and not row["outcomes"][k][0] for k in seeds)

@@ -666,8 +666,8 @@ class TransportVectorEnv(VectorEnv):
                     for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
             jobs = [job for g, act in zip(self.groups, acts, strict=True) for job in g._physics_jobs(act)]
             # All physics first, then all Python: finishing a group while the pool steps the
-            # others measured 1.07-1.2x slower, the pool's threads waiting for the GIL that the
-            # finishing main thread holds between their batches.
+            # others measured 1.07-1.2x slower, most likely because the pool's threads wait
+            # between batches for the GIL that the finishing main thread holds (not confirmed).
             for future in [self._pool.submit(job) for job in jobs]:
                 future.result()
             parts = [g._finish(act) for g, act in zip(self.groups, acts, strict=True)]
