@@ -113,9 +113,20 @@ _GAIN_ALIASES = {"Gamma": "adaptation_gain", "gamma": "adaptation_rate"}
 """The names these ``Gains`` fields had before, still accepted by ``for_env``."""
 
 _I = OBS_INDEX
-_Q_DOT_COLUMNS = [_I["forward_speed"], _I["yaw_rate"], _I["arm_rate"]]
+_Q_DOT_COLUMNS = np.array([_I["forward_speed"], _I["yaw_rate"], _I["arm_rate"]])
 """Observation columns of ``q_dot = [xi_dot, theta_dot, phi_dot]``."""
 
+
+# The hot path's scalar operands are 0-d arrays, of the same values: numpy 2 takes a slower
+# path for a Python number operand (NEP 50's weak scalars), about 0.2 us a call at these
+# sizes, and one team's step makes dozens of calls. For the same reason it asks
+# np.count_nonzero, not .any() or .all(), which cost 0.8 us against 0.2.
+_ZERO, _ONE, _MINUS_ONE = np.array(0.0), np.array(1.0), np.array(-1.0)
+_TAU = np.array(math.tau)
+_SMALLEST_POSITIVE = np.array(np.finfo(float).smallest_subnormal)
+_ONE_STEP = np.array(1, dtype=np.int64)
+_SPEED_CHANGE = np.array(1e-6)
+"""A target speed change, m/s, that counts as a new leg."""
 
 REPLAN_PERSIST_STEPS = 3
 """Steps a heading disagreement must last to count as a new leg (30 ms at 100 Hz)."""
@@ -130,7 +141,7 @@ def _relative_heading(obs: np.ndarray) -> np.ndarray:
 
 def _remainder(x: np.ndarray) -> np.ndarray:
     """``math.remainder(x, tau)`` elementwise: x wrapped to [-pi, pi], ties to even."""
-    return x - math.tau * np.rint(x / math.tau)
+    return x - _TAU * np.rint(x / _TAU)
 
 
 class AdaptiveController:
@@ -180,6 +191,7 @@ class AdaptiveController:
         self.ramp_s = float(ramp_s)
         self.replan = replan
         self.replan_threshold = math.radians(replan_threshold_deg)
+        self._agreement_limit = np.array(min(self.replan_threshold, math.pi))
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
@@ -209,6 +221,9 @@ class AdaptiveController:
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
+        self._dt, self._half_dt, self._l = np.array(self.dt), np.array(0.5 * self.dt), np.array(self.l)
+        self._filter_gain = np.array(REPLAN_FILTER_GAIN)
+        self._freeze_limit = None if self.freeze_limit is None else np.array(self.freeze_limit)
         # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
         # set of numpy operations serves all robots, of one team or of many copies.
         self._rows: dict[str, int] = {}
@@ -220,7 +235,9 @@ class AdaptiveController:
         self._heading_est = np.zeros(0)  # filtered heading relative to the target
         self._jump_steps = np.zeros(0, dtype=np.int64)  # consecutive steps the heading disagreed
         self._known = np.zeros(0, dtype=bool)
+        self._all_known = True  # self._known.all(), kept so that a step need not check it
         self._last_agents: list[str] = []
+        self._last_rows: slice | np.ndarray = slice(0, 0)  # the rows of _last_agents
         self._last_log: dict[str, np.ndarray] = {}
 
     @classmethod
@@ -263,19 +280,21 @@ class AdaptiveController:
         agents = list(observations)
         if not agents:
             return {}
-        rows = self._rows
-        for a in agents:
-            if a not in rows:
-                rows[a] = len(rows)
-        if len(rows) > len(self._known):
-            self._resize(len(rows))
-        obs = np.asarray([observations[a] for a in agents], dtype=float)
-        index = [rows[a] for a in agents]
-        # A team acting in its usual order is rows 0 .. M-1: a slice, so that the state
-        # arrays are read as views and written without a gather.
-        u = self.act_rows(obs, slice(0, len(index)) if index == list(range(len(index))) else np.array(index))
-        self._last_agents = agents
-        return dict(zip(agents, u.astype(np.float32), strict=True))
+        if agents != self._last_agents:
+            rows = self._rows
+            for a in agents:
+                if a not in rows:
+                    rows[a] = len(rows)
+            if len(rows) > len(self._known):
+                self._resize(len(rows))
+            index = [rows[a] for a in agents]
+            # A team acting in its usual order is rows 0 .. M-1: a slice, so that the state
+            # arrays are read as views and written without a gather.
+            self._last_rows = slice(0, len(index)) if index == list(range(len(index))) else np.array(index)
+            self._last_agents = agents
+        obs = np.array(list(observations.values()), dtype=float)
+        u = self.act_rows(obs, self._last_rows)
+        return dict(zip(agents, u.astype(np.float32), strict=False))  # a row per agent: no check needed
 
     def act_rows(self, obs: np.ndarray, rows: np.ndarray | slice | None = None) -> np.ndarray:
         """Actions (M, 3) for the robots in ``rows`` (an index array or slice; default:
@@ -287,9 +306,8 @@ class AdaptiveController:
             if len(obs) > len(self._known):
                 self._resize(len(obs))
             rows = slice(0, len(obs))
-        known = self._known[rows]
         old, o = rows, obs
-        if not known.all():
+        if not self._all_known and not (known := self._known[rows]).all():
             known = known.copy()  # a view when rows is a slice; the fresh rows are marked below
             index = np.arange(len(self._known))[rows]
             fresh, o = index[~known], obs[~known]
@@ -300,26 +318,29 @@ class AdaptiveController:
             self._heading_est[fresh] = _relative_heading(o)
             self._jump_steps[fresh] = 0
             self._known[fresh] = True
+            self._all_known = bool(self._known.all())
             old, o = index[known], obs[known]
         if self.replan != "off" and len(o):
             moved = self._target_moved(old, o)
-            if moved.any():
+            if moved is not None:
                 moved_rows = np.arange(len(self._known))[old][moved]
                 self._sigma[moved_rows] = self._role_sign(o[moved])
                 if self.replan == "restart":
                     self._steps[moved_rows] = 0
         self._previous[rows] = obs
         u, estimate, log = self._step(obs, self._sigma[rows], self._estimate[rows],
-                                       self._steps[rows] * self.dt, self._age[rows])
+                                       self._steps[rows] * self._dt, self._age[rows])
         self._estimate[rows] = estimate
-        self._steps[rows] += 1
-        self._age[rows] += 1
+        self._steps[rows] += _ONE_STEP
+        if self.adapt_until_s is not None:  # the only reader of the age
+            self._age[rows] += 1
         self._last_log = log
         return u
 
     def forget(self, rows: np.ndarray) -> None:
         """Start the robots in ``rows`` afresh at their next ``act_rows`` (a copy's new episode)."""
         self._known[rows] = False
+        self._all_known = bool(self._known.all())
 
     def _resize(self, m: int) -> None:
         def grown(a: np.ndarray) -> np.ndarray:
@@ -331,6 +352,7 @@ class AdaptiveController:
         for name in ("_estimate", "_sigma", "_steps", "_age", "_previous", "_heading_est", "_jump_steps",
                      "_known"):
             setattr(self, name, grown(getattr(self, name)))
+        self._all_known = bool(self._known.all())
 
     # ------------------------------------------------------------------ inspection
     def estimate(self, agent: str) -> np.ndarray:
@@ -364,22 +386,32 @@ class AdaptiveController:
         """Has the target changed under each robot? Tracks a filtered estimate of its
         heading relative to the target, propagated by its own yaw rate; a new leg is a
         target speed that moved, or a disagreement beyond the threshold that persists
-        for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample). (M,) bool."""
+        for ``REPLAN_PERSIST_STEPS`` steps (a noise spike lasts one sample). (M,) bool, or
+        None where no robot's target moved (most steps)."""
         before = self._previous[rows]
-        speed_moved = np.abs(now[:, _I["target_speed"]] - before[:, _I["target_speed"]]) > 1e-6
+        speed_moved = np.abs(now[:, _I["target_speed"]] - before[:, _I["target_speed"]]) > _SPEED_CHANGE
         # (a + b) (dt / 2) is 0.5 (a + b) dt to the bit (halving is exact), one product fewer.
-        turned = (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * (0.5 * self.dt)
+        turned = (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * self._half_dt
         predicted = self._heading_est[rows] + turned
         heading = _relative_heading(now)
-        innovation = _remainder(heading - predicted)
-        within = np.abs(innovation) <= self.replan_threshold
-        jumps = np.where(within, 0, self._jump_steps[rows] + 1)
-        # An outlier does not move the estimate.
-        estimate = np.where(within, predicted + REPLAN_FILTER_GAIN * innovation, predicted)
-        moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
-        self._heading_est[rows] = np.where(moved, heading, estimate)
-        self._jump_steps[rows] = np.where(moved, 0, jumps)
-        return moved
+        difference = heading - predicted
+        if np.count_nonzero(np.abs(difference) <= self._agreement_limit) == len(difference):
+            # Most steps: every robot agrees, and none of them wraps (the limit is at most
+            # pi), so this is the general case below to the bit.
+            estimate, jumps, moved = predicted + self._filter_gain * difference, 0, speed_moved
+        else:
+            innovation = _remainder(difference)
+            within = np.abs(innovation) <= self.replan_threshold
+            jumps = np.where(within, 0, self._jump_steps[rows] + 1)
+            # An outlier does not move the estimate.
+            estimate = np.where(within, predicted + self._filter_gain * innovation, predicted)
+            moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
+        any_moved = np.count_nonzero(moved)
+        if any_moved:
+            estimate, jumps = np.where(moved, heading, estimate), np.where(moved, 0, jumps)
+        self._heading_est[rows] = estimate
+        self._jump_steps[rows] = jumps
+        return moved if any_moved else None
 
     def _role_sign(self, obs: np.ndarray) -> np.ndarray:
         """(M,) +1 pusher, -1 puller, from each robot's first observation (module docstring)."""
@@ -401,25 +433,32 @@ class AdaptiveController:
         first ``act`` (for the speed ramp; None means no ramp).
         """
         c_th, s_th = obs[:, _I["cos_heading"]], obs[:, _I["sin_heading"]]
-        norm = np.hypot(c_th, s_th)  # float32 observations: renormalise
-        norm = np.where(norm > 0, norm, 1.0)
+        # float32 observations: renormalise. Every positive float is at least the smallest
+        # subnormal, so only a zero norm changes, to a positive one that 0 divides to 0.
+        norm = np.maximum(np.hypot(c_th, s_th), _SMALLEST_POSITIVE)
         c_th, s_th = c_th / norm, s_th / norm
-        q_dot = obs[:, _Q_DOT_COLUMNS]
-        xi_d, th_d, ph_d = q_dot.T
+        q_dot = obs.take(_Q_DOT_COLUMNS, axis=1)
+        th_d, ph_d = obs[:, _I["yaw_rate"]], obs[:, _I["arm_rate"]]
         phi = obs[:, _I["arm_angle"]]
         v_full = obs[:, _I["target_speed"]]
-        v, v_dot = v_full, 0.0  # past the ramp (most steps): exactly what the ramp gives there
-        if self.ramp_s > 0 and elapsed is not None and np.size(elapsed) and np.min(elapsed) < self.ramp_s:
-            x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
-            v = v_full * x * x * (3 - 2 * x)  # smoothstep
-            v_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on
-        v_h, v_h_dot = v, v_dot
-        puller = sigma < 0
-        if puller.any():
-            v_h = np.where(puller, v_full, v)  # pullers turn at the full-speed rate at once
-            v_h_dot = np.where(puller, 0.0, v_dot)
+        # Past the ramp (most steps) v is v_full and v_dot 0, exactly what the ramp gives
+        # there, and a puller's heading reference uses them as they are.
+        v = v_h = v_full
+        ramping = (self.ramp_s > 0 and elapsed is not None and elapsed.size
+                   and (first := elapsed.min()) < self.ramp_s)
+        if ramping:
+            if first == elapsed.max():  # one clock for all (a team that started together):
+                x = min(max(float(first) / self.ramp_s, 0.0), 1.0)  # a float, and fewer array operations
+            else:
+                x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
+            v = v_h = v_full * x * x * (3 - 2 * x)  # smoothstep
+            v_dot = v_h_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on
+            puller = sigma < _ZERO
+            if np.count_nonzero(puller):
+                v_h = np.where(puller, v_full, v)  # pullers turn at the full-speed rate at once
+                v_h_dot = np.where(puller, _ZERO, v_dot)
         c_ph, s_ph = np.cos(phi), np.sin(phi)
-        inv = 1.0 / c_ph
+        inv = _ONE / c_ph
         c_thph = c_th * c_ph - s_th * s_ph  # cos(theta + phi)
         s_thph = s_th * c_ph + c_th * s_ph  # sin(theta + phi)
         A = c_thph * inv  # cos(theta + phi) / cos(phi)
@@ -430,9 +469,12 @@ class AdaptiveController:
         q_ddot_r = np.zeros((len(obs), 3))
         q_dot_r[:, 0] = v * A
         minus_sigma = -sigma
-        q_dot_r[:, 1] = minus_sigma * v_h * B / self.l
-        q_ddot_r[:, 0] = v * A_dot + v_dot * A
-        q_ddot_r[:, 1] = minus_sigma * (v_h * B_dot + v_h_dot * B) / self.l
+        q_dot_r[:, 1] = minus_sigma * v_h * B / self._l
+        speed_rate, turn_rate = v * A_dot, v_h * B_dot
+        if ramping:  # the ramp's own rate; past it that term is 0
+            speed_rate, turn_rate = speed_rate + v_dot * A, turn_rate + v_h_dot * B
+        q_ddot_r[:, 0] = speed_rate
+        q_ddot_r[:, 1] = minus_sigma * turn_rate / self._l
         return phi, q_dot, q_dot_r, q_ddot_r
 
     def _step(self, obs, sigma, estimate, elapsed, age):
@@ -444,15 +486,17 @@ class AdaptiveController:
         tau = np.einsum("nij,nj->ni", Y, estimate) - self.K * s + y0
         tau_star = motor_torques(tau, self.r, self.b)
         # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
-        u = np.minimum(np.maximum(tau_star / self.limits, -1.0), 1.0)
-        descent = self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)  # eq. (28): Theta_hat_dot = -descent
+        u = np.minimum(np.maximum(tau_star / self.limits, _MINUS_ONE), _ONE)
+        descent = self.adaptation_gain * (s[:, None, :] @ Y)[:, 0]  # eq. (28): Theta_hat_dot = -descent
         frozen = (np.zeros(len(s), dtype=bool) if self.freeze_limit is None
-                  else np.abs(phi) > self.freeze_limit)
+                  else np.abs(phi) > self._freeze_limit)
         if self.adapt_until_s is not None:
             frozen |= age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_on_saturation:
             frozen |= (np.abs(tau_star) >= self.limits).any(axis=1)
-        estimate = estimate - self.dt * np.where(frozen[:, None], 0.0, descent)
+        if np.count_nonzero(frozen):
+            descent[frozen] = 0.0
+        estimate = estimate - self._dt * descent
         if self.bounds is not None:
             estimate = np.minimum(np.maximum(estimate, self.bounds[0]), self.bounds[1])
         log = {"s": s, "tau": tau, "q_dot_r": q_dot_r, "q_ddot_r": q_ddot_r}
