@@ -160,6 +160,9 @@ class AdaptiveController:
         arm_budget_ratio, arm_budget_margin_deg, replan, replan_threshold_deg: see the
         module docstring.
 
+    The settings hold for the controller's life (the hot path keeps constants derived
+    from them): for other settings, build another controller.
+
     Attributes:
         last: per agent, the last step's ``s``, ``tau`` (q coordinates), ``q_dot_r`` and
             ``q_ddot_r``, for logging.
@@ -274,6 +277,7 @@ class AdaptiveController:
         self._rows.clear()
         self._resize(0)
         self._last_agents = []
+        self._last_rows = slice(0, 0)
         self._last_log = {}
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -333,7 +337,7 @@ class AdaptiveController:
         self._estimate[rows] = estimate
         self._steps[rows] += _ONE_STEP
         if self.adapt_until_s is not None:  # the only reader of the age
-            self._age[rows] += 1
+            self._age[rows] += _ONE_STEP
         self._last_log = log
         return u
 
@@ -382,7 +386,7 @@ class AdaptiveController:
         return {"s_xi": s[:, 0], "s_theta": s[:, 1], "s_phi": s[:, 2]}
 
     # ------------------------------------------------------------------ internals
-    def _target_moved(self, rows: np.ndarray, now: np.ndarray) -> np.ndarray:
+    def _target_moved(self, rows: np.ndarray, now: np.ndarray) -> np.ndarray | None:
         """Has the target changed under each robot? Tracks a filtered estimate of its
         heading relative to the target, propagated by its own yaw rate; a new leg is a
         target speed that moved, or a disagreement beyond the threshold that persists
@@ -430,22 +434,26 @@ class AdaptiveController:
         """``(phi, q_dot, q_dot_r, q_ddot_r)`` for a batch of observations ``(n, 7)``.
 
         ``sigma``: +1 pusher, -1 puller. ``elapsed``: each robot's own time since its
-        first ``act`` (for the speed ramp; None means no ramp).
+        first ``act`` (for the speed ramp; None means no ramp). Computed in float64.
         """
+        obs = np.asarray(obs, dtype=float)
+        if elapsed is not None:
+            elapsed = np.asarray(elapsed, dtype=float)
         c_th, s_th = obs[:, _I["cos_heading"]], obs[:, _I["sin_heading"]]
         # float32 observations: renormalise. Every positive float is at least the smallest
-        # subnormal, so only a zero norm changes, to a positive one that 0 divides to 0.
+        # subnormal, so only a zero norm changes, to a positive one that 0 divides to 0 (a
+        # NaN norm stays NaN, and so do that robot's references).
         norm = np.maximum(np.hypot(c_th, s_th), _SMALLEST_POSITIVE)
         c_th, s_th = c_th / norm, s_th / norm
         q_dot = obs.take(_Q_DOT_COLUMNS, axis=1)
         th_d, ph_d = obs[:, _I["yaw_rate"]], obs[:, _I["arm_rate"]]
         phi = obs[:, _I["arm_angle"]]
         v_full = obs[:, _I["target_speed"]]
-        # Past the ramp (most steps) v is v_full and v_dot 0, exactly what the ramp gives
+        # Past the ramp (most steps) v is v_full and v_dot 0, the values the ramp gives
         # there, and a puller's heading reference uses them as they are.
         v = v_h = v_full
-        ramping = (self.ramp_s > 0 and elapsed is not None and elapsed.size
-                   and (first := elapsed.min()) < self.ramp_s)
+        ramping = bool(self.ramp_s > 0 and elapsed is not None and elapsed.size
+                       and (first := elapsed.min()) < self.ramp_s)
         if ramping:
             if first == elapsed.max():  # one clock for all (a team that started together):
                 x = min(max(float(first) / self.ramp_s, 0.0), 1.0)  # a float, and fewer array operations
@@ -471,7 +479,7 @@ class AdaptiveController:
         minus_sigma = -sigma
         q_dot_r[:, 1] = minus_sigma * v_h * B / self._l
         speed_rate, turn_rate = v * A_dot, v_h * B_dot
-        if ramping:  # the ramp's own rate; past it that term is 0
+        if ramping:  # the ramp's own rate; past it that term is 0 (only a zero's sign differs)
             speed_rate, turn_rate = speed_rate + v_dot * A, turn_rate + v_h_dot * B
         q_ddot_r[:, 0] = speed_rate
         q_ddot_r[:, 1] = minus_sigma * turn_rate / self._l
@@ -487,7 +495,7 @@ class AdaptiveController:
         tau_star = motor_torques(tau, self.r, self.b)
         # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
         u = np.minimum(np.maximum(tau_star / self.limits, _MINUS_ONE), _ONE)
-        descent = self.adaptation_gain * (s[:, None, :] @ Y)[:, 0]  # eq. (28): Theta_hat_dot = -descent
+        descent = self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)  # eq. (28): Theta_hat_dot = -descent
         frozen = (np.zeros(len(s), dtype=bool) if self.freeze_limit is None
                   else np.abs(phi) > self._freeze_limit)
         if self.adapt_until_s is not None:

@@ -78,7 +78,6 @@ robots; row ``i`` of every result depends only on row ``i`` of the inputs.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -203,26 +202,16 @@ def transform(wheel_radius: float, half_track: float) -> np.ndarray:
     return np.array([[r / 2, r / 2, 0.0], [r / (2 * b), -r / (2 * b), 0.0], [0.0, 0.0, 1.0]])
 
 
-_SUM_DIFFERENCE = np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
-"""``[a, b, c] @ _SUM_DIFFERENCE == [a + b, a - b, c]``, to the bit: every product is by
-1, -1 or 0, so each entry is one rounded sum, in any summation order."""
-
-
-@functools.lru_cache(maxsize=16)
-def _motor_shares(wheel_radius: float, half_track: float) -> np.ndarray:
-    """``[r / 2, r / (2 b), 1]``: the forward, turn and arm shares of ``T^T``. Cached, and
-    read-only so that the cached array cannot change."""
-    r, b = wheel_radius, half_track
-    shares = np.array([0.5 * r, 0.5 * r / b, 1.0])
-    shares.flags.writeable = False
-    return shares
-
-
 def motor_torques(tau_q, wheel_radius: float, half_track: float) -> np.ndarray:
     """``tau* = T^T tau``: [right wheel, left wheel, arm] torques from ``q``-torques."""
-    # Scale to [forward, turn, arm] shares, then sum and difference: two array operations,
-    # which is what this costs for the few robots of one team.
-    return (np.asarray(tau_q, dtype=float) * _motor_shares(wheel_radius, half_track)) @ _SUM_DIFFERENCE
+    tau_q = np.asarray(tau_q, dtype=float)
+    r, b = wheel_radius, half_track
+    forward, turn = 0.5 * r * tau_q[..., 0], 0.5 * r / b * tau_q[..., 1]
+    out = np.empty_like(tau_q)
+    out[..., 0] = forward + turn
+    out[..., 1] = forward - turn
+    out[..., 2] = tau_q[..., 2]
+    return out
 
 
 def generalised_torques(tau_star, wheel_radius: float, half_track: float) -> np.ndarray:
@@ -316,10 +305,11 @@ def regressor(phi, q_dot, q_dot_r, q_ddot_r, q_dot_friction=None) -> np.ndarray:
     minus_sphi = -sphi
     arm_on_xi = minus_sphi * a23 - cphi * (th_d + ph_d) * v23
     coupling = minus_sphi * a1 + cphi * th_d * v1
-    # Between them these two hold every input but xi_dot, which has theta_dot's shape.
+    # arm_on_xi holds phi and a column of each of q_dot, q_dot_r and q_ddot_r, so only the
+    # friction columns can add to its shape; np.broadcast costs more than the rest here.
     shape = arm_on_xi.shape
-    if not shape == coupling.shape == q_f.shape[:-1]:  # np.broadcast costs more than the rest
-        shape = np.broadcast(arm_on_xi, coupling, q_f[..., 0]).shape
+    if shape != q_f.shape[:-1]:
+        shape = np.broadcast(arm_on_xi, q_f[..., 0]).shape
     Y = np.zeros((*shape, 3, len(PARAM_NAMES)))
     i = PARAM_INDEX
     Y[..., 0, i["m_t"]] = a1
