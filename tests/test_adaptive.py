@@ -101,6 +101,42 @@ def test_each_robot_uses_only_its_own_observation():
         np.testing.assert_array_equal(theta, runs[0][1])
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
+    """A team on one clock whose headings agree with its estimates takes ``act_rows``'
+    shortcuts (the speed ramp in floats, past it no ramp terms; the replan detector's
+    common case). The same robots beside a robot that joins later and whose heading jumps
+    every step take the general paths (array clocks; the wrap and outlier bookkeeping).
+    Their actions and estimates are equal, in the ramp and past it."""
+    import baselines.adaptive as adaptive
+
+    wraps = {"alone": 0, "beside": 0}
+    general = adaptive._remainder
+    who = ["alone"]
+    monkeypatch.setattr(adaptive, "_remainder", lambda x: (wraps.__setitem__(who[0], wraps[who[0]] + 1),
+                                                           general(x))[1])
+    config = TransportConfig(**PAPER)
+    rng = np.random.default_rng(seed)
+    headings = rng.uniform(-math.pi, math.pi, 4)
+    alone = AdaptiveController(config.robot, config.control_dt, ramp_s=0.2)
+    beside = AdaptiveController(config.robot, config.control_dt, ramp_s=0.2)
+    for step in range(40):  # the ramp is 20 steps
+        team = {f"robot_{i}": _obs(theta=headings[i], yaw_rate=0.0, speed=rng.normal(0, 0.1),
+                                   phi=rng.uniform(-1.2, 1.2), phi_rate=rng.normal(0, 0.5))
+                for i in range(4)}
+        who[0] = "alone"
+        mine = alone.act(team)
+        who[0] = "beside"
+        jumper = {"robot_9": _random_obs(rng)} if step >= 5 else {}
+        theirs = beside.act({**team, **jumper})
+        for a in team:
+            np.testing.assert_array_equal(mine[a], theirs[a])
+            np.testing.assert_array_equal(alone.estimate(a), beside.estimate(a))
+    # The general detector ran beside the jumper only: on its 34 steps less the few where
+    # its random heading fell within the threshold (about 1 in 18).
+    assert wraps["alone"] == 0 and wraps["beside"] >= 28, wraps
+
+
 def test_control_law_matches_eq_27_with_transpose_torque_map():
     """tau = -K s + Y Theta_hat, tau* = T^T tau, normalised and clipped (no ramp, step 0)."""
     spec = TransportConfig().robot
