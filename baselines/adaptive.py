@@ -132,6 +132,7 @@ REPLAN_PERSIST_STEPS = 3
 """Steps a heading disagreement must last to count as a new leg (30 ms at 100 Hz)."""
 REPLAN_FILTER_GAIN = 0.2
 """Weight of each new heading sample in the filtered estimate the detector compares with."""
+_FILTER_GAIN = np.array(REPLAN_FILTER_GAIN)  # as an operand (the 0-d arrays above)
 
 
 def _relative_heading(obs: np.ndarray) -> np.ndarray:
@@ -225,7 +226,6 @@ class AdaptiveController:
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
         self._dt, self._half_dt, self._l = np.array(self.dt), np.array(0.5 * self.dt), np.array(self.l)
-        self._filter_gain = np.array(REPLAN_FILTER_GAIN)
         self._freeze_limit = None if self.freeze_limit is None else np.array(self.freeze_limit)
         # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
         # set of numpy operations serves all robots, of one team or of many copies.
@@ -402,13 +402,13 @@ class AdaptiveController:
         if np.count_nonzero(np.abs(difference) <= self._agreement_limit) == len(difference):
             # Most steps: every robot agrees, and none of them wraps (the limit is at most
             # pi), so this is the general case below to the bit.
-            estimate, jumps, moved = predicted + self._filter_gain * difference, 0, speed_moved
+            estimate, jumps, moved = predicted + _FILTER_GAIN * difference, 0, speed_moved
         else:
             innovation = _remainder(difference)
             within = np.abs(innovation) <= self.replan_threshold
             jumps = np.where(within, 0, self._jump_steps[rows] + 1)
             # An outlier does not move the estimate.
-            estimate = np.where(within, predicted + self._filter_gain * innovation, predicted)
+            estimate = np.where(within, predicted + _FILTER_GAIN * innovation, predicted)
             moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
         any_moved = np.count_nonzero(moved)
         if any_moved:
@@ -496,7 +496,7 @@ class AdaptiveController:
         # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
         u = np.minimum(np.maximum(tau_star / self.limits, _MINUS_ONE), _ONE)
         descent = self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)  # eq. (28): Theta_hat_dot = -descent
-        frozen = (np.zeros(len(s), dtype=bool) if self.freeze_limit is None
+        frozen = (np.zeros(len(s), dtype=bool) if self._freeze_limit is None
                   else np.abs(phi) > self._freeze_limit)
         if self.adapt_until_s is not None:
             frozen |= age * self.dt >= self.adapt_until_s - 1e-9
