@@ -1,6 +1,6 @@
 """Physics settings sweep: the cost and the fidelity of each MuJoCo setting, one at a time.
 
-    python scripts/physics_sweep.py --out docs/physics_sweep.json            # fidelity, ~8 min
+    python scripts/physics_sweep.py --out docs/physics_sweep.json            # fidelity, ~15 min
     python scripts/physics_sweep.py --out docs/physics_sweep.json --costs 25  # on an idle machine
     python scripts/physics_sweep.py --out docs/physics_sweep.json --table     # the docs' table
 
@@ -50,6 +50,10 @@ SETTINGS = {
     "iterations_10": {"iterations": 10, "ls_iterations": 10},
     "tolerance_1e-6": {"tolerance": 1e-6},
     "two_casters": {"casters": 2},
+    "solver_cg": {"solver": "CG"},
+    "solver_pgs": {"solver": "PGS"},
+    "dense_jacobian": {"jacobian": "DENSE"},
+    "no_warmstart": {"disable": ["WARMSTART"]},
 }
 DESCRIPTIONS = {
     "baseline": "the defaults: 2 ms, elliptic cones, Newton 100/50 iterations, tolerance 1e-8, 4 casters",
@@ -59,6 +63,10 @@ DESCRIPTIONS = {
     "iterations_10": "solver iterations 10, line-search iterations 10",
     "tolerance_1e-6": "solver tolerance 1e-6",
     "two_casters": "2 casters (front and back, on the centre line) instead of 4",
+    "solver_cg": "conjugate-gradient solver instead of Newton",
+    "solver_pgs": "projected Gauss-Seidel solver instead of Newton",
+    "dense_jacobian": "dense constraint Jacobian (the default, auto, picks sparse at N = 8: nv = 78)",
+    "no_warmstart": "solver not warm-started from the previous step's accelerations",
 }
 FIDELITY_TESTS = ["tests/test_dynamics.py", "tests/test_carrying.py", "tests/test_kinematics.py",
                   "tests/test_robustness.py", "tests/test_rolling_resistance.py"]
@@ -70,6 +78,12 @@ def patch_model(model: mujoco.MjModel, setting: dict) -> mujoco.MjModel:
     for name in ("iterations", "ls_iterations", "tolerance"):
         if name in setting:
             setattr(model.opt, name, setting[name])
+    if "solver" in setting:
+        model.opt.solver = getattr(mujoco.mjtSolver, f"mjSOL_{setting['solver']}")
+    if "jacobian" in setting:
+        model.opt.jacobian = getattr(mujoco.mjtJacobian, f"mjJAC_{setting['jacobian']}")
+    for flag in setting.get("disable", ()):
+        model.opt.disableflags |= getattr(mujoco.mjtDisableBit, f"mjDSBL_{flag}")
     if setting.get("casters") == 2:
         # Keep one front and one back caster, on the centre line; drop the other two.
         for g in range(model.ngeom):

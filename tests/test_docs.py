@@ -1,5 +1,6 @@
-"""The README stays short, every relative link in it and in docs/ resolves, and docs/env.md
-is the page docs/gen_env_md.py writes from the TransportEnv docstring today."""
+"""The README stays short, every relative link in it and in docs/ resolves, docs/env.md
+is the page docs/gen_env_md.py writes from the TransportEnv docstring today, and the
+physics sweep's table in docs/performance.md is the one its record prints."""
 
 import importlib.util
 import os
@@ -86,3 +87,13 @@ def test_the_core_imports_neither_the_benchmark_nor_baselines_nor_agents():
     done = subprocess.run([sys.executable, "-c", code.replace("import sys\n", "import sys, baselines\n")],
                           env=env, capture_output=True, text=True, timeout=120, check=True)
     assert done.stdout.strip() == "['baselines']"
+
+
+def test_docs_physics_sweep_table_is_the_record_s():
+    spec = importlib.util.spec_from_file_location("physics_sweep", ROOT / "scripts" / "physics_sweep.py")
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    table = sweep.table(sweep._record(str(ROOT / "docs" / "physics_sweep.json")))
+    assert table.count("\n") >= len(sweep.SETTINGS) + 1  # a header, a rule and a row per setting
+    assert table in (ROOT / "docs" / "performance.md").read_text(), (
+        "docs/performance.md's sweep table is stale: paste  python scripts/physics_sweep.py --table")
