@@ -101,12 +101,12 @@ def episode_seed(copy_seed: int, episode: int) -> int:
 def config_source(scenario: str | Scenario | TransportConfig | ConfigFn) -> ConfigFn:
     """seed -> TransportConfig from a scenario or suite name, a JSON path, a ``Scenario``,
     one fixed ``TransportConfig``, or any such callable."""
+    if isinstance(scenario, TransportConfig):
+        return lambda seed: scenario
     # Imported here: names and Scenarios belong to the benchmark, which the core does not
     # import when it is imported.
     from transport_env.benchmark.scenarios import Scenario, get_scenario
 
-    if isinstance(scenario, TransportConfig):
-        return lambda seed: scenario
     if isinstance(scenario, str):
         scenario = get_scenario(scenario)
     if isinstance(scenario, Scenario):

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from transport_env.benchmark.registry import load_policy
+from transport_env.benchmark.scenarios import paper_config
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 
@@ -226,11 +228,8 @@ def bench_pair(n_robots: int, control_steps: int = 2000, num_envs: int = 32, nth
 def bench_controller(n_robots: int = 8, control_steps: int = 500, seed: int = 0) -> ControllerCost:
     """The adaptive controller driving the paper's task (random layout, seed ``seed``):
     wall time of ``act`` and of ``env.step`` per control step, timed in one loop."""
-    from baselines.adaptive import AdaptiveController
-    from transport_env.benchmark.scenarios import paper_config
-
     env = TransportEnv(paper_config().replace(n_robots=n_robots))
-    policy = AdaptiveController.for_env(env)
+    policy = load_policy("adaptive")(env)
     obs, _ = env.reset(seed=seed)
     policy.reset(seed)
     t_act = t_env = 0.0
@@ -252,14 +251,13 @@ def bench_controller_vector(n_robots: int = 8, num_envs: int = 32, nthread: int 
                             control_steps: int = 50, seed: int = 0) -> ControllerCost:
     """``bench_controller`` on ``num_envs`` copies of the paper's task: one ``act_rows``
     over all robots of all copies against one ``TransportBatch.step``, per team."""
-    from baselines.adaptive import AdaptiveController
-    from transport_env.benchmark.scenarios import paper_config
     from transport_env.vector import TransportBatch
 
     config = paper_config().replace(n_robots=n_robots)
     env = TransportBatch(config, n_robots, num_envs, seed=seed, nthread=nthread)
     obs = env.reset()
-    policy = AdaptiveController(config.robot, config.control_dt)
+    # for_env reads a copy's robot and control step, which every copy shares.
+    policy = load_policy("adaptive")(env.shells[0])
     t_act = t_env = 0.0
     for _ in range(control_steps):
         start = time.perf_counter()
