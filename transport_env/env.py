@@ -226,6 +226,7 @@ class TransportEnv(ParallelEnv):
     | ``robot`` | ``RobotSpec()`` | the robot design (below) |
     | ``reward`` | ``RewardWeights()`` | reward weights |
 
+    The ``payload_size`` default is a disk's; a rectangle or polygon must give its own.
     Every value is validated; a bad one raises ``ConfigError`` naming the field and the
     allowed range. ``TransportConfig.from_json(path)`` loads a JSON object of these
     fields; an unknown key is an error.
