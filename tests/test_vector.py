@@ -124,6 +124,37 @@ def test_bad_actions_and_unsupported_configs_are_refused():
         TransportBatch("paper", 3, 2, nthread=1)
 
 
+@pytest.mark.parametrize("pool", [False, True])
+def test_a_refused_step_leaves_every_group_as_it_was(pool):
+    """The bad action is in the last group; no group may have stepped, and the message
+    names the copy by its index among all copies."""
+    venv = TransportVectorEnv(lambda s: TransportConfig(n_robots=2 + s % 2, duration_s=0.3),
+                              copies={2: 1, 3: 1}, nthread=2, pool=pool)
+    venv.reset()
+    bad = np.zeros((venv.num_envs, 3))
+    bad[-1, 0] = np.nan
+    with pytest.raises(ActionError, match="copy 1 robot 2"):
+        venv.step(bad)
+    assert [int(g.steps[0]) for g in venv.groups] == [0, 0]
+    assert all(float(g.get_data(0).time) == 0.0 for g in venv.groups)
+    venv.step(np.zeros((venv.num_envs, 3)))  # and it steps on from there
+    assert [int(g.steps[0]) for g in venv.groups] == [1, 1]
+
+
+def test_bad_arguments_are_refused_by_name():
+    with pytest.raises(RuntimeError, match="reset"):
+        TransportVectorEnv("paper", num_envs=1, nthread=1).step(np.zeros((8, 3)))
+    for kwargs, field in [({"nthread": 0}, "nthread"), ({"num_envs": 2.5}, "num_envs"),
+                          ({"copies": {8: 1.5}}, r"copies\[8\]"), ({"copies": {8: 0}}, "copies")]:
+        with pytest.raises(ConfigError, match=field):
+            TransportVectorEnv("paper", **kwargs)
+    assert TransportVectorEnv("paper", copies={8: 2, 3: 0}, nthread=1).copies == {8: 2}
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
+        TransportVectorEnv("paper", num_envs=1, nthread=1).reset(seed=-1)
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
+        TransportEnv(n_robots=2).reset(seed=-1)
+
+
 def _release_all_but(env: TransportEnv, keep: int) -> np.ndarray:
     """The grasp equalities of every robot but ``keep``, switched off in ``env``'s data."""
     phys = env.physics

@@ -60,6 +60,12 @@ def check_int_range(name: str, value: object, low: int, high: int) -> int:
     return int(value)
 
 
+def check_int_at_least(name: str, value: object, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < low:
+        raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
 def check_multiple(name: str, value: float, base_name: str, base: float) -> float:
     """``value`` a whole multiple of ``base`` (to 1e-9 of the ratio: floats such as 0.01 / 0.002)."""
     ratio = value / base

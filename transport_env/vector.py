@@ -68,7 +68,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from transport_env import task
 from transport_env.config import RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
-from transport_env.errors import ActionError, ConfigError
+from transport_env.errors import ActionError, ConfigError, check_int_at_least
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
 from transport_env.physics import PayloadExtent
 
@@ -128,8 +128,7 @@ def default_nthread() -> int:
 def assign_copies(source: ConfigFn, num_envs: int, samples: int = ASSIGNMENT_SAMPLES) -> dict[int, int]:
     """Copies per N: ``num_envs`` split in proportion to how often ``source`` draws each N
     over seeds 0 .. samples - 1, by largest remainders (ties to the smaller N)."""
-    if num_envs < 1:
-        raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
+    num_envs = check_int_at_least("num_envs", num_envs, 1)
     drawn = [source(seed).n_robots for seed in range(samples)]
     ns, counts = np.unique(drawn, return_counts=True)
     if len(ns) == 1:
@@ -185,10 +184,8 @@ class TransportBatch:
                  first_copy: int = 0, first_fractions=None):
         self.source = config_source(scenario)
         self.n = int(n_robots)
-        self.num_envs = int(num_envs)
-        if self.num_envs < 1:
-            raise ConfigError(f"num_envs must be >= 1, got {num_envs}")
-        self.nthread = default_nthread() if nthread is None else int(nthread)
+        self.num_envs = check_int_at_least("num_envs", num_envs, 1)
+        self.nthread = default_nthread() if nthread is None else check_int_at_least("nthread", nthread, 1)
         self.first_copy = int(first_copy)
         k = self.num_envs
         self.first_fractions = np.ones(k) if first_fractions is None else np.asarray(first_fractions, float)
@@ -239,7 +236,8 @@ class TransportBatch:
     # ------------------------------------------------------------------ seeding
     def reseed(self, seed: int) -> None:
         """Restart every copy's seed stream at ``seed + first_copy + k`` (from the next reset)."""
-        self._copy_seed[:] = int(seed) + self.first_copy + np.arange(self.num_envs)
+        seed = check_int_at_least("seed", seed, 0)
+        self._copy_seed[:] = seed + self.first_copy + np.arange(self.num_envs)
         self._draws[:] = 0
         self._episodes[:] = 0
 
@@ -440,13 +438,15 @@ class TransportBatch:
         (K,) (0: none, else 1 + index in ``task.TERMINATION_REASONS``), ``seed`` (the
         stepped episode's seed), and ``final_obs``/``_final_obs`` (same-step autoreset).
         """
-        act = self._begin(actions)
+        act = self._apply_events(self._checked_actions(actions))
         for job in self._physics_jobs(act):
             job()
         return self._finish(act)
 
-    def _begin(self, actions: np.ndarray) -> np.ndarray:
-        """Validate and clip the actions and apply the events due before this step."""
+    def _checked_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The actions validated and clipped, as a new array; nothing of the copies changes."""
+        if not self._views:
+            raise RuntimeError("step() called before reset(); call reset() first")
         act = np.array(actions, dtype=float)
         k, n = self.num_envs, self.n
         if act.shape != (k, n, len(ACTION_FIELDS)):
@@ -454,9 +454,13 @@ class TransportBatch:
                               f"({', '.join(ACTION_FIELDS)} per robot), got {act.shape}")
         if not math.isfinite(act.sum()):
             bad = np.argwhere(~np.isfinite(act))[0]
-            raise ActionError(f"actions must be finite; copy {bad[0]} robot {bad[1]} has "
-                              f"{act[bad[0], bad[1]].tolist()}")
+            raise ActionError(f"actions must be finite; copy {self.first_copy + bad[0]} robot {bad[1]} "
+                              f"has {act[bad[0], bad[1]].tolist()}")
         np.minimum(np.maximum(act, -1.0, out=act), 1.0, out=act)
+        return act
+
+    def _apply_events(self, act: np.ndarray) -> np.ndarray:
+        """Apply the events due before this step to the copies and to ``act`` (in place)."""
         v = self._views
         time_now = v["time"].copy() if self._single else v["time"]
         # Events, as TransportEnv._apply_events: limp motors, then the payload's mass.
@@ -611,9 +615,14 @@ class TransportVectorEnv(VectorEnv):
                  seed: int = 0, nthread: int | None = None, stagger: bool = False,
                  pool: bool | None = None):
         source = config_source(scenario)
-        copies = copies or assign_copies(source, num_envs)
+        if copies is None:
+            copies = assign_copies(source, num_envs)
+        else:  # an N given no copies has no group
+            copies = {n: c for n, c in copies.items() if check_int_at_least(f"copies[{n}]", c, 0)}
+            if not copies:
+                raise ConfigError("copies must give at least one N a copy, got none")
         total = sum(copies.values())
-        self.nthread = default_nthread() if nthread is None else int(nthread)
+        self.nthread = default_nthread() if nthread is None else check_int_at_least("nthread", nthread, 1)
         # Several groups: every batch steps on one thread, and a pool of nthread Python
         # threads runs the batches of all groups at once (Batch.step releases the GIL),
         # rather than each small batch handing its few copies to nthread threads in turn.
@@ -658,12 +667,19 @@ class TransportVectorEnv(VectorEnv):
         if actions.shape != (self.num_envs, len(ACTION_FIELDS)):
             raise ActionError(f"actions must have shape ({self.num_envs}, {len(ACTION_FIELDS)}), "
                               f"got {actions.shape}")
+        # Every group's actions are checked before any group changes: a refused step leaves
+        # all of them as they were.
+        acts = [g._checked_actions(actions[a:b].reshape(g.num_envs, g.n, -1))
+                for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+        for g, act in zip(self.groups, acts, strict=True):
+            g._apply_events(act)
         if self._pool is None:
-            parts = [g.step(actions[a:b].reshape(g.num_envs, g.n, -1))
-                     for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
+            parts = []
+            for g, act in zip(self.groups, acts, strict=True):
+                for job in g._physics_jobs(act):
+                    job()
+                parts.append(g._finish(act))
         else:
-            acts = [g._begin(actions[a:b].reshape(g.num_envs, g.n, -1))
-                    for g, a, b in zip(self.groups, self._bounds[:-1], self._bounds[1:], strict=True)]
             jobs = [job for g, act in zip(self.groups, acts, strict=True) for job in g._physics_jobs(act)]
             # All physics first, then all Python: finishing a group while the pool steps the
             # others measured 1.07-1.2x slower, most likely because the pool's threads wait
