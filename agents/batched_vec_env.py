@@ -89,6 +89,7 @@ class BatchedVecEnv(VecEnv):
         start = time.perf_counter()
         obs, _ = self.venv.reset(seed=self._pending_seed)
         self.physics_s += time.perf_counter() - start
+        self._check_memory_dt()
         self._pending_seed = None
         self._return[:] = 0.0
         self._length[:] = 0
@@ -117,6 +118,7 @@ class BatchedVecEnv(VecEnv):
             self._terms[name] += info["reward_terms"][name][first]
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if done.any():
+            self._check_memory_dt()  # the new episodes' configs
             final = info["final_obs"]
             slots = np.flatnonzero(done)
             if self.memory is not None:
@@ -139,6 +141,14 @@ class BatchedVecEnv(VecEnv):
         self.slot_steps += self.num_envs
         self.step_wall_s += time.perf_counter() - self._step_started
         return obs, reward.astype(np.float32), done, infos
+
+    def _check_memory_dt(self) -> None:
+        """The memory integrates at its spec's ``control_dt``: refuse an episode that steps
+        at another (as ``agents.env_copies`` does for every config)."""
+        if self.memory_spec is not None:
+            for group in self.venv.groups:
+                for config in group.configs:
+                    self.memory_spec.check_control_dt(config.control_dt)
 
     def _episode_infos(self, infos: list[dict[str, Any]], ended: np.ndarray, info: dict) -> None:
         now = round(time.perf_counter() - self._start_time, 6)

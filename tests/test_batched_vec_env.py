@@ -9,6 +9,7 @@ from agents.batched_vec_env import BatchedVecEnv  # noqa: E402
 from agents.env_copies import ConfigSource  # noqa: E402
 from agents.memory import MemorySpec  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
+from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.task import REWARD_TERMS  # noqa: E402
 
 
@@ -57,6 +58,13 @@ def test_memory_is_appended_and_restarts_with_each_episode():
     assert infos[0]["terminal_observation"].shape == (9,)
     # The new episode's memory holds one step of integration at most.
     assert np.abs(obs[:, 7:]).max() <= MemorySpec().control_dt * MemorySpec().band
+
+
+def test_a_memory_spec_for_another_control_step_is_refused():
+    source = ConfigSource(n_range=(2, 3), duration_s=0.2)
+    venv = BatchedVecEnv(source, n_copies=2, memory=MemorySpec(control_dt=0.02), nthread=1)
+    with pytest.raises(ConfigError, match="memory.control_dt=0.02 must equal the env's control_dt=0.01"):
+        venv.reset()
 
 
 def test_the_process_adapter_still_trains(tmp_path):
