@@ -69,3 +69,26 @@ def test_vector_env_throughput_is_at_least_90_percent_of_batch_step_at_n8_k64():
     from transport_env.benchmark.bench import bench_vector
 
     assert bench_vector(8, num_envs=64, control_steps=200).ratio >= 0.9
+
+
+def test_bad_paths_and_seeds_are_refused_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    soak = tmp_path / "soak.json"
+    soak.write_text("{}")
+    for argv, option in [
+        (["demo", "--out", str(a_file)], "--out"),
+        (["compare", "--policies", "zero", "--scenario", "random-small", "--out", str(a_file)], "--out"),
+        (["evaluate", "--policy", "zero", "--scenario", "random-small", "--json", str(tmp_path)], "--json"),
+        (["bench", "--json", str(tmp_path / "missing" / "b.json")], "--json"),
+        (["evaluate", "--policy", "zero", "--scenario", "random-small", "--seed", "-1"], "--seed"),
+        (["soak", "--merge", str(tmp_path / "missing.json")], "--merge"),
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert f"argument {option}" in capsys.readouterr().err
+    assert main(["soak", "--merge", str(soak)]) == 2  # JSON, but not a soak's
+    assert "--merge takes the JSON" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "transport_env.policy:Policy", "--scenario", "random-small"]) == 2
+    assert "cannot be built" in capsys.readouterr().err

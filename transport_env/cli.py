@@ -26,6 +26,43 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _seed(text: str) -> int:
+    """An argparse type: a seed, an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
+def _out_dir(text: str) -> str:
+    """An argparse type: a folder to write into, refused before any work if it is a file."""
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    return text
+
+
+def _json_out(text: str) -> str:
+    """An argparse type: '-' or a JSON file to write, refused before any work if it is a
+    folder or its folder does not exist."""
+    if text != "-" and (Path(text).is_dir() or not Path(text).resolve().parent.is_dir()):
+        raise argparse.ArgumentTypeError(f"{text} must be a file in an existing folder (or '-')")
+    return text
+
+
+def _json_in(text: str) -> dict:
+    """An argparse type: a JSON object read from a file."""
+    try:
+        data = json.loads(Path(text).read_text())
+    except (OSError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(f"cannot read JSON from {text}: {exc}") from None
+    if not isinstance(data, dict):
+        raise argparse.ArgumentTypeError(f"{text} holds no JSON object")
+    return data
+
+
 def _load_config(path: str | None) -> TransportConfig:
     return TransportConfig.from_json(path) if path else TransportConfig()
 
@@ -225,7 +262,11 @@ def cmd_soak(args: argparse.Namespace) -> int:
     from transport_env.benchmark.soak import merge, run_soak
 
     if args.merge:
-        data = merge([json.loads(Path(p).read_text()) for p in args.merge])
+        try:
+            data = merge(args.merge)
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ConfigError(f"--merge takes the JSON that transport soak --json writes; one lacks "
+                              f"or mistypes {exc}") from None
     else:
         command = (f"transport soak --steps {args.steps} --seed {args.seed}"
                    + (" --adversarial" if args.adversarial else "")
@@ -271,8 +312,8 @@ def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:
     """The options ``compare`` and ``report`` share."""
     p.add_argument("--policies", required=True, help="comma-separated policy specs, as --policy of "
                    "transport evaluate")
-    p.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
-    p.add_argument("--out", default=out, help="output folder")
+    p.add_argument("--seed", type=_seed, default=0, help="first episode seed (default 0)")
+    p.add_argument("--out", type=_out_dir, default=out, help="output folder")
     p.add_argument("--workers", type=_positive_int, default=1,
                    help="worker processes (default 1; results equal a serial run)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -293,7 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robots", default="2,4,8,16", help="comma-separated N values (default 2,4,8,16)")
     p.add_argument("--steps", type=_positive_int, default=2000,
                    help="control steps per timing (default 2000)")
-    p.add_argument("--json", metavar="OUT", help="also write results as JSON to OUT ('-' for stdout)")
+    p.add_argument("--json", type=_json_out, metavar="OUT",
+                   help="also write results as JSON to OUT ('-' for stdout)")
     p.add_argument("--envs", type=_positive_int, default=32, help="vector env copies K (default 32)")
     p.add_argument("--threads", type=_positive_int,
                    help="mujoco.batch threads (default: the available cores)")
@@ -304,10 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("demo", help="the paper's scenario under the adaptive controller, with figures")
-    p.add_argument("--out", default="transport_demo", help="output folder (default ./transport_demo)")
+    p.add_argument("--out", type=_out_dir, default="transport_demo",
+                   help="output folder (default ./transport_demo)")
     p.add_argument("--policy", default="adaptive", help=POLICY_HELP + " (default adaptive)")
     p.add_argument("--scenario", default="paper", help="scenario name or JSON file (default paper)")
-    p.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
     p.add_argument("--duration", type=float, help="override the scenario's duration, s")
     p.add_argument("--video", action="store_true", help="also render demo.gif headless")
     p.set_defaults(func=cmd_demo)
@@ -316,8 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", required=True, help=POLICY_HELP)
     p.add_argument("--scenario", required=True, help="scenario name or JSON file")
     p.add_argument("--episodes", type=_positive_int, default=1, help="episodes (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="first seed; episodes use seed, seed+1, ...")
-    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default)")
+    p.add_argument("--seed", type=_seed, default=0, help="first seed; episodes use seed, seed+1, ...")
+    p.add_argument("--json", type=_json_out, default="-", metavar="OUT",
+                   help="output JSON path, '-' for stdout (default)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("compare", help="run several policies on identical seeded episodes")
@@ -338,25 +382,27 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "
                        "endings and the worst grasp stretch")
     p.add_argument("--steps", type=int, default=100_000, help="env steps in all (default 100000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the configs and actions (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the configs and actions (default 0)")
     p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
                    "alike, square waves, arms held at a stop, out-of-range commands")
     p.add_argument("--pattern", help="every episode in this one of "
                    "transport_env.benchmark.soak.ADVERSARIAL_PATTERNS (random, common, square, ...; the "
                    "same configs as without it)")
-    p.add_argument("--json", default="-", metavar="OUT", help="output JSON path, '-' for stdout (default); "
+    p.add_argument("--json", type=_json_out, default="-", metavar="OUT",
+                   help="output JSON path, '-' for stdout (default); "
                    "rewritten every 20000 steps with complete: false until the soak ends")
-    p.add_argument("--merge", nargs="+", metavar="JSON", help="instead of soaking, merge the JSON of soaks "
+    p.add_argument("--merge", type=_json_in, nargs="+", metavar="JSON",
+                   help="instead of soaking, merge the JSON of soaks "
                    "run side by side (different seeds) into one result")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
     p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")
-    p.add_argument("--out", help="output folder (default runs/ppo)")
+    p.add_argument("--out", type=_out_dir, help="output folder (default runs/ppo)")
     p.add_argument("--timesteps", type=int, help="total timesteps from the run's start (slot steps; "
                    "agent steps with --engine rllib)")
-    p.add_argument("--seed", type=int, help="the run's seed (default 0)")
+    p.add_argument("--seed", type=_seed, help="the run's seed (default 0)")
     p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
     p.add_argument("--robots", help="N range, e.g. 2-8")
     p.add_argument("--envs", type=int, help="env copies")
