@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,7 @@ from agents.ppo_policy import check_model_zip
 from agents.vec_env import ScaledReward, TransportVecEnv
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
-from transport_env.errors import ConfigError, check_fields, coerce_fields
+from transport_env.errors import ConfigError, check_fields, check_int_range, check_range, coerce_fields
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ class TrainConfig:
             raise ConfigError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.nthread is not None and (not isinstance(self.nthread, int) or self.nthread < 1):
             raise ConfigError(f"nthread must be a positive integer or null, got {self.nthread!r}")
-        if not 0 <= self.workers <= self.n_envs:
+        if self.vec_env == "process" and not 0 <= self.workers <= self.n_envs:  # process-only
             raise ConfigError(f"workers must be in [0, n_envs={self.n_envs}], got {self.workers}")
         rollout = self.n_steps * self.n_envs * self.n_range[1]
         if self.vec_env == "process" and rollout % self.batch_size:
@@ -188,10 +189,20 @@ class TrainConfig:
         for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        # Beyond these, Adam overflows, the policy's std is inf or 0, or the term turns round.
+        check_range("learning_rate", self.learning_rate, 0.0, 1.0)
+        check_range("log_std_init", self.log_std_init, -20.0, 2.0)
+        check_range("ent_coef", self.ent_coef, 0.0, math.inf)
+        if self.target_kl is not None and not self.target_kl > 0.0:
+            raise ConfigError(f"target_kl must be > 0 or null, got {self.target_kl!r}")
+        check_int_range("seed", self.seed, 0, 2**32 - 1)  # SB3 seeds numpy, whose range this is
+        check_int_range("eval_seed", self.eval_seed, 0, 2**32 - 1)
         if self.reward_scale is not None and not self.reward_scale > 0.0:
             raise ConfigError(f"reward_scale must be > 0 or null, got {self.reward_scale!r}")
         if not self.net_arch:
             raise ConfigError("net_arch needs at least one hidden layer")
+        for width in self.net_arch:
+            check_int_range("net_arch width", width, 1, 1 << 16)
 
     # ------------------------------------------------------------------ derived
     def source(self) -> ConfigSource:
@@ -347,6 +358,7 @@ def warm_start(model: PPO, path: str | Path) -> list[str]:
     columns than the new one: those are copied and the new columns stay zero, so the new
     model's outputs equal the old one's whatever the new inputs are. Any other mismatch
     is an error."""
+    check_model_zip(path)
     _, params, _ = load_from_zip_file(path, device="cpu")
     old = params["policy"]
     new = model.policy.state_dict()

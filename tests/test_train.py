@@ -231,3 +231,27 @@ def test_shipped_ppo_tracks_as_well_as_adaptive_on_a_validation_seed():
                for spec in ("adaptive", "ppo")}
     assert all(m.converged for m in metrics.values()), {s: m.failure for s, m in metrics.items()}
     assert metrics["ppo"].speed_error_rel <= 2.0 * metrics["adaptive"].speed_error_rel
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("net_arch", (0,), "net_arch width"), ("log_std_init", 100.0, "log_std_init"),
+    ("learning_rate", 1e300, "learning_rate"), ("target_kl", -1.0, "target_kl"),
+    ("ent_coef", -1.0, "ent_coef"), ("seed", 2**32, "seed"), ("eval_seed", -1, "eval_seed"),
+])
+def test_values_that_would_break_training_are_refused_by_name(field, value, message):
+    with pytest.raises(ConfigError, match=message):
+        TrainConfig(**{field: value})
+
+
+def test_workers_bind_only_the_process_adapter():
+    assert TrainConfig(n_envs=1).workers == 2  # the batched adapter has no workers
+    with pytest.raises(ConfigError, match="workers"):
+        TrainConfig(n_envs=1, vec_env="process")
+
+
+def test_init_from_a_file_that_is_no_model_is_refused(tmp_path):
+    path = tmp_path / "not_a_model.zip"
+    path.write_text("hello")
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"init_from": str(path)}))
+    assert main(["train", "--smoke", "--config", str(config), "--out", str(tmp_path / "run")]) == 2
