@@ -24,6 +24,9 @@ from transport_env.policy import Policy, RandomPolicy, ZeroPolicy
 
 ENTRY_POINT_GROUP = "transport_env.policies"
 BUILTIN = {"zero": ZeroPolicy, "random": RandomPolicy}
+EXTRAS = {"ppo": "train", "rllib": "train,rllib"}
+"""The install extras each registered policy outside the core needs (rllib in a venv of its
+own: docs/rllib.md)."""
 
 
 def registered_policies() -> dict[str, object]:
@@ -49,7 +52,10 @@ def _factory(target, arg: str | None) -> PolicyFactory:
         elif arg is not None:
             raise ConfigError(f"policy {target!r} takes no argument, got {arg!r}")
         else:
-            policy = target()
+            try:
+                policy = target()
+            except TypeError as exc:  # e.g. a Protocol or an abstract class
+                raise ConfigError(f"policy class {target.__name__} cannot be built: {exc}") from None
         if not isinstance(policy, Policy):
             raise ConfigError(f"{target!r} does not implement the Policy protocol (reset, act)")
         return policy
@@ -81,8 +87,9 @@ def load_policy(spec: str) -> PolicyFactory:
             try:
                 target = target.load()
             except ImportError as exc:
-                raise ConfigError(f"policy {name!r} cannot be imported ({exc}); the ppo policy needs "
-                                  "the train extra: pip install -e '.[train]'") from exc
+                extra = EXTRAS.get(name, "train")
+                raise ConfigError(f"policy {name!r} cannot be imported ({exc}); it needs "
+                                  f"pip install -e '.[{extra}]'") from exc
         return _factory(target, arg or None)
     if arg:  # module.path:Class
         try:
