@@ -153,6 +153,8 @@ def test_bad_arguments_are_refused_by_name():
         TransportVectorEnv("paper", num_envs=1, nthread=1).reset(seed=-1)
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
         TransportEnv(n_robots=2).reset(seed=-1)
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
+        get_scenario("random-small").config(-1)
 
 
 def _release_all_but(env: TransportEnv, keep: int) -> np.ndarray:
