@@ -13,7 +13,7 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import TransportConfig
-from transport_env.errors import ActionError, ConfigError, check_fields, check_int_at_least
+from transport_env.errors import ActionError, ConfigError, check_fields, check_int_range
 from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import Proprioception, TransportPhysics
@@ -380,7 +380,7 @@ class TransportEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            self._rng = np.random.default_rng(check_int_at_least("seed", seed, 0))
+            self._rng = np.random.default_rng(check_int_range("seed", seed, 0))
         self._place_robots()
         self._target_speed, self._target_heading = self.config.target_at(0.0)
         if self.config.mass_change is not None:  # undo a change made last episode

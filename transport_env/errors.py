@@ -52,17 +52,13 @@ def check_body(name: str, value: object, floor: float) -> float:
     return v
 
 
-def check_int_range(name: str, value: object, low: int, high: int) -> int:
+def check_int_range(name: str, value: object, low: int, high: int | None = None) -> int:
+    """An integer in ``[low, high]``; ``high`` None: no upper bound."""
+    allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
-    if not low <= int(value) <= high:
-        raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
-    return int(value)
-
-
-def check_int_at_least(name: str, value: object, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < low:
-        raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
+        raise ConfigError(f"{name} must be an integer {allowed}, got {value!r}")
+    if int(value) < low or (high is not None and int(value) > high):
+        raise ConfigError(f"{name} must be an integer {allowed}, got {value!r}")
     return int(value)
 
 

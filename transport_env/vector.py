@@ -68,7 +68,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from transport_env import task
 from transport_env.config import RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
-from transport_env.errors import ActionError, ConfigError, check_int_at_least
+from transport_env.errors import ActionError, ConfigError, check_int_range
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
 from transport_env.physics import PayloadExtent
 
@@ -128,7 +128,7 @@ def default_nthread() -> int:
 def assign_copies(source: ConfigFn, num_envs: int, samples: int = ASSIGNMENT_SAMPLES) -> dict[int, int]:
     """Copies per N: ``num_envs`` split in proportion to how often ``source`` draws each N
     over seeds 0 .. samples - 1, by largest remainders (ties to the smaller N)."""
-    num_envs = check_int_at_least("num_envs", num_envs, 1)
+    num_envs = check_int_range("num_envs", num_envs, 1)
     drawn = [source(seed).n_robots for seed in range(samples)]
     ns, counts = np.unique(drawn, return_counts=True)
     if len(ns) == 1:
@@ -184,8 +184,8 @@ class TransportBatch:
                  first_copy: int = 0, first_fractions=None):
         self.source = config_source(scenario)
         self.n = int(n_robots)
-        self.num_envs = check_int_at_least("num_envs", num_envs, 1)
-        self.nthread = default_nthread() if nthread is None else check_int_at_least("nthread", nthread, 1)
+        self.num_envs = check_int_range("num_envs", num_envs, 1)
+        self.nthread = default_nthread() if nthread is None else check_int_range("nthread", nthread, 1)
         self.first_copy = int(first_copy)
         k = self.num_envs
         self.first_fractions = np.ones(k) if first_fractions is None else np.asarray(first_fractions, float)
@@ -236,7 +236,7 @@ class TransportBatch:
     # ------------------------------------------------------------------ seeding
     def reseed(self, seed: int) -> None:
         """Restart every copy's seed stream at ``seed + first_copy + k`` (from the next reset)."""
-        seed = check_int_at_least("seed", seed, 0)
+        seed = check_int_range("seed", seed, 0)
         self._copy_seed[:] = seed + self.first_copy + np.arange(self.num_envs)
         self._draws[:] = 0
         self._episodes[:] = 0
@@ -618,11 +618,11 @@ class TransportVectorEnv(VectorEnv):
         if copies is None:
             copies = assign_copies(source, num_envs)
         else:  # an N given no copies has no group
-            copies = {n: c for n, c in copies.items() if check_int_at_least(f"copies[{n}]", c, 0)}
+            copies = {n: c for n, c in copies.items() if check_int_range(f"copies[{n}]", c, 0)}
             if not copies:
                 raise ConfigError("copies must give at least one N a copy, got none")
         total = sum(copies.values())
-        self.nthread = default_nthread() if nthread is None else check_int_at_least("nthread", nthread, 1)
+        self.nthread = default_nthread() if nthread is None else check_int_range("nthread", nthread, 1)
         # Several groups: every batch steps on one thread, and a pool of nthread Python
         # threads runs the batches of all groups at once (Batch.step releases the GIL),
         # rather than each small batch handing its few copies to nthread threads in turn.

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from transport_env.config import TransportConfig, schedule_fields
-from transport_env.errors import ConfigError, check_int_at_least
+from transport_env.errors import ConfigError, check_int_range
 from transport_env.geometry import plate_inertia
 from transport_env.robot import RobotSpec
 
@@ -35,7 +35,7 @@ class Scenario:
     make: Callable[[int], TransportConfig]
 
     def config(self, seed: int) -> TransportConfig:
-        return self.make(check_int_at_least("seed", seed, 0))
+        return self.make(check_int_range("seed", seed, 0))
 
 
 def paper_config() -> TransportConfig:
@@ -82,7 +82,7 @@ def _random_payload(rng: np.random.Generator, n: int) -> dict:
 
 def random_config(seed: int, n_range: tuple[int, int], duration_s: float = 40.0) -> TransportConfig:
     """A randomised episode: N, payload shape/mass/CoM, heading and layout from ``seed``."""
-    rng = np.random.default_rng([check_int_at_least("seed", seed, 0), n_range[0], n_range[1]])
+    rng = np.random.default_rng([check_int_range("seed", seed, 0), n_range[0], n_range[1]])
     n = int(rng.integers(n_range[0], n_range[1] + 1))
     return TransportConfig(
         n_robots=n,
