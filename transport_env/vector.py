@@ -438,7 +438,10 @@ class TransportBatch:
         (K,) (0: none, else 1 + index in ``task.TERMINATION_REASONS``), ``seed`` (the
         stepped episode's seed), and ``final_obs``/``_final_obs`` (same-step autoreset).
         """
-        act = self._apply_events(self._checked_actions(actions))
+        return self._advance(self._apply_events(self._checked_actions(actions)))
+
+    def _advance(self, act: np.ndarray):
+        """The physics of checked actions on this group's own threads, then ``_finish``."""
         for job in self._physics_jobs(act):
             job()
         return self._finish(act)
@@ -674,11 +677,7 @@ class TransportVectorEnv(VectorEnv):
         for g, act in zip(self.groups, acts, strict=True):
             g._apply_events(act)
         if self._pool is None:
-            parts = []
-            for g, act in zip(self.groups, acts, strict=True):
-                for job in g._physics_jobs(act):
-                    job()
-                parts.append(g._finish(act))
+            parts = [g._advance(act) for g, act in zip(self.groups, acts, strict=True)]
         else:
             jobs = [job for g, act in zip(self.groups, acts, strict=True) for job in g._physics_jobs(act)]
             # All physics first, then all Python: finishing a group while the pool steps the
