@@ -195,7 +195,7 @@ class AdaptiveController:
         self.ramp_s = float(ramp_s)
         self.replan = replan
         self.replan_threshold = math.radians(replan_threshold_deg)
-        self._agreement_limit = np.array(min(self.replan_threshold, math.pi))
+        self._replan_threshold = np.array(self.replan_threshold)
         self.params = nominal or RobotParams.from_spec(spec)
         self.param = make_parameterisation(self.gains.parameterisation, self.params)
         p = self.param.size
@@ -398,24 +398,27 @@ class AdaptiveController:
         turned = (now[:, _I["yaw_rate"]] + before[:, _I["yaw_rate"]]) * self._half_dt
         predicted = self._heading_est[rows] + turned
         heading = _relative_heading(now)
-        difference = heading - predicted
-        if np.count_nonzero(np.abs(difference) <= self._agreement_limit) == len(difference):
-            # Most steps: every robot agrees, and none of them wraps (the limit is at most
-            # pi), so this is the general case below to the bit.
-            estimate, jumps, moved = predicted + _FILTER_GAIN * difference, 0, speed_moved
+        innovation = _remainder(heading - predicted)
+        within = np.abs(innovation) <= self._replan_threshold
+        if np.count_nonzero(within) == len(within):
+            # Most steps: every robot agrees, and this is ``_outliers`` to the bit.
+            estimate, jumps, moved = predicted + _FILTER_GAIN * innovation, 0, speed_moved
         else:
-            innovation = _remainder(difference)
-            within = np.abs(innovation) <= self.replan_threshold
-            jumps = np.where(within, 0, self._jump_steps[rows] + 1)
-            # An outlier does not move the estimate.
-            estimate = np.where(within, predicted + _FILTER_GAIN * innovation, predicted)
-            moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
+            estimate, jumps, moved = self._outliers(rows, within, predicted, innovation, speed_moved)
         any_moved = np.count_nonzero(moved)
         if any_moved:
             estimate, jumps = np.where(moved, heading, estimate), np.where(moved, 0, jumps)
         self._heading_est[rows] = estimate
         self._jump_steps[rows] = jumps
         return moved if any_moved else None
+
+    def _outliers(self, rows, within, predicted, innovation, speed_moved):
+        """``_target_moved``'s update where some robot disagrees: ``(estimate, jumps, moved)``."""
+        jumps = np.where(within, 0, self._jump_steps[rows] + 1)
+        # An outlier does not move the estimate.
+        estimate = np.where(within, predicted + _FILTER_GAIN * innovation, predicted)
+        moved = speed_moved | (jumps >= REPLAN_PERSIST_STEPS)  # jumps > 0 only where not within
+        return estimate, jumps, moved
 
     def _role_sign(self, obs: np.ndarray) -> np.ndarray:
         """(M,) +1 pusher, -1 puller, from each robot's first observation (module docstring)."""
@@ -501,7 +504,9 @@ class AdaptiveController:
         if self.adapt_until_s is not None:
             frozen |= age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_on_saturation:
-            frozen |= (np.abs(tau_star) >= self.limits).any(axis=1)
+            saturated = np.abs(tau_star) >= self.limits
+            if np.count_nonzero(saturated):  # rarely: .any(axis=1) costs more than this test
+                frozen |= saturated.any(axis=1)
         if np.count_nonzero(frozen):
             descent[frozen] = 0.0
         estimate = estimate - self._dt * descent

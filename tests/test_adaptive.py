@@ -106,15 +106,16 @@ def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
     """A team on one clock whose headings agree with its estimates takes ``act_rows``'
     shortcuts (the speed ramp in floats, past it no ramp terms; the replan detector's
     common case). The same robots beside a robot that joins later and whose heading jumps
-    every step take the general paths (array clocks; the wrap and outlier bookkeeping).
+    every step take the general paths (array clocks; the outlier bookkeeping).
     Their actions and estimates are equal, in the ramp and past it."""
     import baselines.adaptive as adaptive
 
-    wraps = {"alone": 0, "beside": 0}
-    general = adaptive._remainder
+    outliers = {"alone": 0, "beside": 0}
+    general = adaptive.AdaptiveController._outliers
     who = ["alone"]
-    monkeypatch.setattr(adaptive, "_remainder", lambda x: (wraps.__setitem__(who[0], wraps[who[0]] + 1),
-                                                           general(x))[1])
+    monkeypatch.setattr(adaptive.AdaptiveController, "_outliers",
+                        lambda self, *args: (outliers.__setitem__(who[0], outliers[who[0]] + 1),
+                                             general(self, *args))[1])
     config = TransportConfig(**PAPER)
     rng = np.random.default_rng(seed)
     headings = rng.uniform(-math.pi, math.pi, 4)
@@ -134,7 +135,7 @@ def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
             np.testing.assert_array_equal(alone.estimate(a), beside.estimate(a))
     # The general detector ran beside the jumper only: on its 34 steps less the few where
     # its random heading fell within the threshold (about 1 in 18).
-    assert wraps["alone"] == 0 and wraps["beside"] >= 28, wraps
+    assert outliers["alone"] == 0 and outliers["beside"] >= 28, outliers
 
 
 def test_control_law_matches_eq_27_with_transpose_torque_map():
