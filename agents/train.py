@@ -424,11 +424,11 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             # Fresh streams for the rest of the run, reproducible from (seed, timesteps).
             model.set_random_seed(derived_seed(cfg.seed, model.num_timesteps))
             config_name = f"train_config_resume_{model.num_timesteps}.json"
-        (out / config_name).write_text(json.dumps(record, indent=2) + "\n")
         remaining = cfg.total_timesteps - model.num_timesteps
-        if remaining <= 0:
+        if remaining <= 0:  # refused before the run's folder records a resume that did not run
             raise ConfigError(f"the checkpoint is at {model.num_timesteps} timesteps, already past "
                               f"total_timesteps={cfg.total_timesteps}")
+        (out / config_name).write_text(json.dumps(record, indent=2) + "\n")
 
         timers = Timers()
         throughput = ThroughputCallback(venv, timers)

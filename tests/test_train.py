@@ -113,6 +113,15 @@ def test_training_curves_png(smoke_run, tmp_path):
     assert not (tmp_path / "bad.png").exists()
 
 
+def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smoke_run):
+    out, _, _ = smoke_run
+    before = sorted(p.name for p in out.iterdir())
+    cfg = TrainConfig(out_dir=str(out), progress_bar=False).smoke().replace(total_timesteps=192)
+    with pytest.raises(ConfigError, match="already past total_timesteps=192"):
+        train(cfg, resume=out / "checkpoints" / "ppo_192_steps.zip")
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
 def test_a_fresh_run_refuses_to_overwrite(smoke_run):
     out, _, _ = smoke_run
     with pytest.raises(ConfigError, match="already holds a run"):
