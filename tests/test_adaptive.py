@@ -105,9 +105,10 @@ def test_each_robot_uses_only_its_own_observation():
 def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
     """A team on one clock whose headings agree with its estimates takes ``act_rows``'
     shortcuts (the speed ramp in floats, past it no ramp terms; the replan detector's
-    common case). The same robots beside a robot that joins later and whose heading jumps
-    every step take the general paths (array clocks; the outlier bookkeeping).
-    Their actions and estimates are equal, in the ramp and past it."""
+    common case), also when a robot's heading jitters across +-pi. The same robots beside
+    a robot that joins later and whose heading jumps every step take the general paths
+    (array clocks; the outlier bookkeeping). Their actions, estimates and heading filters
+    are equal, in the ramp and past it."""
     import baselines.adaptive as adaptive
 
     outliers = {"alone": 0, "beside": 0}
@@ -119,11 +120,14 @@ def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
     config = TransportConfig(**PAPER)
     rng = np.random.default_rng(seed)
     headings = rng.uniform(-math.pi, math.pi, 4)
+    headings[0] = math.pi - 0.005  # a puller's heading, whose jitter crosses +-pi
+    jitter = math.radians(0.5)  # well within the 10 deg threshold: the filter moves, no outlier
     alone = AdaptiveController(config.robot, config.control_dt, ramp_s=0.2)
     beside = AdaptiveController(config.robot, config.control_dt, ramp_s=0.2)
     for step in range(40):  # the ramp is 20 steps
-        team = {f"robot_{i}": _obs(theta=headings[i], yaw_rate=0.0, speed=rng.normal(0, 0.1),
-                                   phi=rng.uniform(-1.2, 1.2), phi_rate=rng.normal(0, 0.5))
+        team = {f"robot_{i}": _obs(theta=headings[i] + rng.normal(0, jitter), yaw_rate=0.0,
+                                   speed=rng.normal(0, 0.1), phi=rng.uniform(-1.2, 1.2),
+                                   phi_rate=rng.normal(0, 0.5))
                 for i in range(4)}
         who[0] = "alone"
         mine = alone.act(team)
@@ -133,6 +137,9 @@ def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
         for a in team:
             np.testing.assert_array_equal(mine[a], theirs[a])
             np.testing.assert_array_equal(alone.estimate(a), beside.estimate(a))
+        # The team is rows 0-3 of both (the jumper joins later).
+        assert alone._heading_est.tobytes() == beside._heading_est[:4].tobytes()
+        assert np.array_equal(alone._jump_steps, beside._jump_steps[:4])
     # The general detector ran beside the jumper only: on its 34 steps less the few where
     # its random heading fell within the threshold (about 1 in 18).
     assert outliers["alone"] == 0 and outliers["beside"] >= 28, outliers
