@@ -426,7 +426,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             config_name = f"train_config_resume_{model.num_timesteps}.json"
         remaining = cfg.total_timesteps - model.num_timesteps
         if remaining <= 0:  # refused before the run's folder records a resume that did not run
-            raise ConfigError(f"the checkpoint is at {model.num_timesteps} timesteps, already past "
+            raise ConfigError(f"the checkpoint is at {model.num_timesteps} timesteps, already at or past "
                               f"total_timesteps={cfg.total_timesteps}")
         (out / config_name).write_text(json.dumps(record, indent=2) + "\n")
 

@@ -1,6 +1,7 @@
 """`transport train --smoke`: checkpoints, TensorBoard, resume; PPOPolicy at another N."""
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -113,13 +114,14 @@ def test_training_curves_png(smoke_run, tmp_path):
     assert not (tmp_path / "bad.png").exists()
 
 
-def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smoke_run):
-    out, _, _ = smoke_run
-    before = sorted(p.name for p in out.iterdir())
+def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smoke_run, tmp_path):
+    checkpoint = tmp_path / "ppo_192_steps.zip"  # outside the run's folder, which stays empty
+    shutil.copy(smoke_run[0] / "checkpoints" / checkpoint.name, checkpoint)
+    out = tmp_path / "run"
     cfg = TrainConfig(out_dir=str(out), progress_bar=False).smoke().replace(total_timesteps=192)
-    with pytest.raises(ConfigError, match="already past total_timesteps=192"):
-        train(cfg, resume=out / "checkpoints" / "ppo_192_steps.zip")
-    assert sorted(p.name for p in out.iterdir()) == before
+    with pytest.raises(ConfigError, match="already at or past total_timesteps=192"):
+        train(cfg, resume=checkpoint)
+    assert list(out.iterdir()) == []
 
 
 def test_a_fresh_run_refuses_to_overwrite(smoke_run):
