@@ -3,11 +3,14 @@ phase against the rest (the groups' Python), on a training config's copies.
 
     python scripts/vector_step_split.py /tmp/rec_batched.json   # a TrainConfig JSON (docs/performance.md)
 
-The step is ``TransportVectorEnv.step`` as training runs it (``BatchedVecEnv``, random
-actions in place of a policy's), timed from outside: the physics phase runs from the
-first batch handed to the pool to the first group's ``_finish``, which starts once every
-batch has stepped. A step with no Python at all would take the physics phase alone:
-``docs/performance.md`` uses this for the ceiling of the batched adapter's training speed.
+The step is the ``TransportVectorEnv.step`` inside the ``BatchedVecEnv`` that training
+builds (random actions in place of a policy's; the adapter's own work around the step,
+its memory features and conversions, is in neither part). It is timed from outside: the
+physics phase runs from the first batch handed to the pool to the first group's
+``_finish``, which starts once every batch has stepped, so it also holds the pool's own
+hand-offs and any wait for the slower thread. A step with no env Python at all would
+still take about the physics phase: ``docs/performance.md`` uses it for the ceiling of
+the batched adapter's training speed.
 """
 
 from __future__ import annotations
@@ -17,19 +20,20 @@ import time
 
 import numpy as np
 
-from agents.batched_vec_env import BatchedVecEnv
-from agents.train import TrainConfig
+from agents.train import TrainConfig, make_vec_env
 from transport_env.vector import TransportBatch
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("config", help="a TrainConfig JSON file (vec_env batched)")
-    parser.add_argument("--steps", type=int, default=384, help="env steps (3 rollouts of 128: 384)")
+    parser.add_argument("--rollouts", type=int, default=3, help="rollouts of n_steps env steps each")
     args = parser.parse_args()
     cfg = TrainConfig.from_json(args.config)
-    venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=cfg.seed, memory=cfg.memory_spec, nthread=cfg.nthread)
-    env = venv.venv
+    if cfg.vec_env != "batched":
+        raise SystemExit(f"{args.config}: vec_env is {cfg.vec_env!r}; this split is of the batched adapter")
+    env = make_vec_env(cfg, cfg.seed).venv
+    steps = args.rollouts * cfg.n_steps
     if not env.pooled:
         raise SystemExit("this split needs the pooled path: several N on more than one thread")
     marks: dict[str, float | None] = {"submit": None, "finish": None}
@@ -48,14 +52,14 @@ def main() -> None:
     env.reset(seed=cfg.seed)
     rng = np.random.default_rng(0)
     physics = total = 0.0
-    for _ in range(args.steps):
+    for _ in range(steps):
         actions = np.clip(rng.normal(0.0, 0.6, (env.num_envs, 3)), -1.0, 1.0)
         marks.update(submit=None, finish=None)
         start = time.perf_counter()
         env.step(actions)
         total += time.perf_counter() - start
         physics += marks["finish"] - marks["submit"]
-    print(f"{args.steps} steps of {env.n_copies} copies in {len(env.groups)} groups on {env.nthread} "
+    print(f"{steps} steps of {env.n_copies} copies in {len(env.groups)} groups on {env.nthread} "
           f"threads: {total:.2f} s; the pool's physics phase {physics:.2f} s ({physics / total:.0%}), "
           f"the rest {total - physics:.2f} s")
 
