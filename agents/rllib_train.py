@@ -331,6 +331,10 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
         raise ConfigError(f"{out} already holds a run; pass --resume CHECKPOINT or another --out")
     if resume is not None and not Path(resume).is_dir():
         raise ConfigError(f"--resume {resume}: no RLlib checkpoint folder there")
+    if resume is not None and (at := _checkpoint_timesteps(Path(resume))) >= cfg.total_timesteps:
+        # Refused before Ray starts, and before the run's folder records a resume that did not run.
+        raise ConfigError(f"the checkpoint is at {at} timesteps, already at or past "
+                          f"total_timesteps={cfg.total_timesteps}")
     out.mkdir(parents=True, exist_ok=True)
     th.set_num_threads(cfg.torch_threads)
     started_ray = not ray.is_initialized()
@@ -354,9 +358,6 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
         (out / f"train_config{suffix}.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
         (out / f"rllib_settings{suffix}.json").write_text(
             json.dumps({**dataclasses.asdict(settings), "placement": placement}, indent=2) + "\n")
-        if timesteps >= cfg.total_timesteps:
-            raise ConfigError(f"the checkpoint is at {timesteps} timesteps, already past "
-                              f"total_timesteps={cfg.total_timesteps}")
         print(f"transport train --engine rllib: {settings.num_env_runners} env runner(s) x "
               f"{settings.envs_per_runner} env(s), {settings.num_learners or 'local'} learner(s), "
               f"scenario {cfg.scenario!r}, N in {cfg.n_range}, from {timesteps} to "

@@ -248,6 +248,23 @@ def test_resume_continues_the_timestep_count_and_reproduces_the_first_evaluation
     assert (out / f"train_config_resume_{at}.json").is_file()
 
 
+def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smoke_run, tmp_path):
+    import shutil
+
+    from agents.rllib_train import train_rllib
+    from transport_env.errors import ConfigError
+
+    last = max(smoke_run.glob("checkpoints/rllib_*_steps"), key=lambda p: int(p.name.split("_")[1]))
+    at = int(last.name.split("_")[1])
+    checkpoint = tmp_path / last.name
+    shutil.copytree(last, checkpoint)
+    out = tmp_path / "run"
+    cfg = TrainConfig(out_dir=str(out), progress_bar=False).smoke().replace(total_timesteps=at)
+    with pytest.raises(ConfigError, match=f"already at or past total_timesteps={at}"):
+        train_rllib(cfg, resume=checkpoint)
+    assert not out.exists()
+
+
 def test_placement_is_reported_unknown_when_the_state_api_does_not_answer(monkeypatch):
     """A cluster started without its dashboard has no state API; the run goes on."""
     import ray.util.state
