@@ -98,7 +98,7 @@ class TransportEnv(ParallelEnv):
     | 1   | sin_heading   | sin(theta - gamma)                              | [-1, 1]        | 1     |
     | 2   | yaw_rate      | theta_dot of the core                           | [-20, 20]      | rad/s |
     | 3   | forward_speed | xi_dot, core velocity along its heading         | [-3, 3]        | m/s   |
-    | 4   | arm_angle     | phi, arm angle relative to the heading          | [-90, 90] deg  | rad   |
+    | 4   | arm_angle     | phi, arm angle relative to the heading          | [-pi/2, pi/2]  | rad   |
     | 5   | arm_rate      | phi_dot                                         | [-50, 50]      | rad/s |
     | 6   | target_speed  | v_des                                           | [0, 0.5]       | m/s   |
 
