@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gc
+import sys
+
 import numpy as np
 import pytest
 
@@ -155,6 +158,19 @@ def test_bad_arguments_are_refused_by_name():
         TransportEnv(n_robots=2).reset(seed=-1)
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
         get_scenario("random-small").config(-1)
+
+
+def test_a_refused_construction_closes_quietly(monkeypatch):
+    """gymnasium < 1.3 (the RLlib venv's 1.2.2) closes a VectorEnv as it is collected, also
+    one whose ``__init__`` refused its arguments: that close must not raise (it printed
+    "Exception ignored ... no attribute '_pool'")."""
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    with pytest.raises(ConfigError):
+        TransportVectorEnv("paper", nthread=0)
+    gc.collect()
+    TransportVectorEnv.__new__(TransportVectorEnv).close()  # as that __del__ does, on any gymnasium
+    assert unraisable == []
 
 
 def _release_all_but(env: TransportEnv, keep: int) -> np.ndarray:

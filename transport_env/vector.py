@@ -705,9 +705,12 @@ class TransportVectorEnv(VectorEnv):
         return obs, reward.astype(np.float64), terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
-        for g in self.groups:
+        # __init__ may have refused its arguments before these exist, and gymnasium < 1.3
+        # (RLlib's pin) still closes such an object as it is collected.
+        pool = getattr(self, "_pool", None)
+        if pool is not None:
+            pool.shutdown()
+        for g in getattr(self, "groups", ()):
             for shell in g.shells:
                 if shell is not None:
                     shell.close()
