@@ -331,8 +331,10 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
         raise ConfigError(f"{out} already holds a run; pass --resume CHECKPOINT or another --out")
     if resume is not None and not Path(resume).is_dir():
         raise ConfigError(f"--resume {resume}: no RLlib checkpoint folder there")
-    if resume is not None and (at := _checkpoint_timesteps(Path(resume))) >= cfg.total_timesteps:
-        # Refused before Ray starts, and before the run's folder records a resume that did not run.
+    # The checkpoint's count, read once: a resume with nothing left to run is refused before
+    # Ray starts and before the run's folder records it, and the rest of a run is seeded from it.
+    at = None if resume is None else _checkpoint_timesteps(Path(resume))
+    if at is not None and at >= cfg.total_timesteps:
         raise ConfigError(f"the checkpoint is at {at} timesteps, already at or past "
                           f"total_timesteps={cfg.total_timesteps}")
     out.mkdir(parents=True, exist_ok=True)
@@ -341,11 +343,9 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
     _init_ray(settings)
     algo = None
     try:
-        seed = None
-        if resume is not None:
-            # Fresh env streams for the rest of the run, reproducible from (seed, timesteps);
-            # RLlib's own seeding would replay the run's first episodes.
-            seed = derived_seed(cfg.seed, _checkpoint_timesteps(Path(resume)))
+        # Fresh env streams for the rest of a resumed run, reproducible from (seed, timesteps);
+        # RLlib's own seeding would replay the run's first episodes.
+        seed = None if at is None else derived_seed(cfg.seed, at)
         algo = build_config(cfg, settings, seed).build_algo()
         if resume is not None:
             algo.restore_from_path(str(Path(resume).resolve()))
