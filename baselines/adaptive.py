@@ -98,7 +98,7 @@ import math
 
 import numpy as np
 
-from baselines.dynamics import RobotParams, make_parameterisation, motor_torques
+from baselines.dynamics import RobotParams, make_parameterisation, transform
 from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
 from transport_env.errors import ConfigError, check_choice, check_positive, check_range
 from transport_env.observation import OBS_INDEX
@@ -224,6 +224,9 @@ class AdaptiveController:
         self.arm_budget_ratio = float(arm_budget_ratio)
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
         self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
+        # tau* = T^T tau is tau @ T for rows of tau; dividing T's columns by the limits
+        # folds the normalisation into the same product.
+        self._normalised_motor_map = transform(spec.wheel_radius, spec.half_track) / self.limits
         self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
         self._dt, self._half_dt, self._l = np.array(self.dt), np.array(0.5 * self.dt), np.array(self.l)
         self._freeze_limit = None if self.freeze_limit is None else np.array(self.freeze_limit)
@@ -462,7 +465,7 @@ class AdaptiveController:
                 x = min(max(float(first) / self.ramp_s, 0.0), 1.0)  # a float, and fewer array operations
             else:
                 x = np.minimum(np.maximum(elapsed / self.ramp_s, 0.0), 1.0)
-            v = v_h = v_full * x * x * (3 - 2 * x)  # smoothstep
+            v = v_h = v_full * (x * x * (3 - 2 * x))  # smoothstep (of a float x: one array product)
             v_dot = v_h_dot = v_full * (6 * x * (1 - x) / self.ramp_s)  # 0 from x = 1 on
             puller = sigma < _ZERO
             if np.count_nonzero(puller):
@@ -493,18 +496,24 @@ class AdaptiveController:
         s = q_dot - q_dot_r
         q_f = q_dot if self.friction == "measured" else q_dot_r
         Y, y0 = self.param.regressor(phi, q_dot, q_dot_r, q_ddot_r, q_f)
-        # E - K s is -K s + E to the bit (negation is exact), one negation fewer.
-        tau = np.einsum("nij,nj->ni", Y, estimate) - self.K * s + y0
-        tau_star = motor_torques(tau, self.r, self.b)
+        # Stacked matmuls, not einsum: the same sums (in another order) at less dispatch.
+        tau = np.matmul(Y, estimate[:, :, None])[:, :, 0] - self.K * s
+        if self.param.has_offset:
+            tau = tau + y0
+        # Motor torques over their limits. A stack of (1, 3) @ (3, 3) products, not one
+        # (M, 3) @ (3, 3): BLAS rounds a row of the latter differently with M, and a
+        # robot's action must not depend on who else is in the batch, to the bit.
+        demand = np.matmul(tau[:, None, :], self._normalised_motor_map)[:, 0, :]
         # np.minimum/np.maximum: np.clip's dispatch costs more than the arithmetic here.
-        u = np.minimum(np.maximum(tau_star / self.limits, _MINUS_ONE), _ONE)
-        descent = self.adaptation_gain * np.einsum("nij,ni->nj", Y, s)  # eq. (28): Theta_hat_dot = -descent
+        u = np.minimum(np.maximum(demand, _MINUS_ONE), _ONE)
+        # eq. (28): Theta_hat_dot = -descent, with descent = Gamma Y^T s.
+        descent = self.adaptation_gain * np.matmul(s[:, None, :], Y)[:, 0, :]
         frozen = (np.zeros(len(s), dtype=bool) if self._freeze_limit is None
                   else np.abs(phi) > self._freeze_limit)
         if self.adapt_until_s is not None:
             frozen |= age * self.dt >= self.adapt_until_s - 1e-9
         if self.freeze_on_saturation:
-            saturated = np.abs(tau_star) >= self.limits
+            saturated = np.abs(demand) >= _ONE
             if np.count_nonzero(saturated):  # rarely: .any(axis=1) costs more than this test
                 frozen |= saturated.any(axis=1)
         if np.count_nonzero(frozen):

@@ -336,6 +336,8 @@ class Parameterisation:
 
     name: str
     names: tuple[str, ...]
+    has_offset: bool
+    """Whether ``y0`` can be nonzero (``False``: it is always zeros)."""
 
     def nominal(self) -> np.ndarray:
         """``Theta`` of the nominal robot."""
@@ -356,6 +358,7 @@ class FullParameterisation(Parameterisation):
 
     name = "full"
     names = PARAM_NAMES
+    has_offset = False
 
     def __init__(self, params: RobotParams):
         self.params = params
@@ -378,6 +381,7 @@ class PaperParameterisation(Parameterisation):
 
     name = "paper"
     names = PAPER_PARAM_NAMES
+    has_offset = True
 
     def __init__(self, params: RobotParams):
         self.params = params

@@ -101,6 +101,24 @@ def test_each_robot_uses_only_its_own_observation():
         np.testing.assert_array_equal(theta, runs[0][1])
 
 
+def test_a_robots_action_is_the_same_to_the_bit_in_any_batch():
+    """``act_rows`` on M robots at once gives each row exactly what that robot alone gets,
+    for every M up to 40: no operation rounds a row by the batch it sits in (BLAS's
+    (M, k) @ (k, k) products do)."""
+    config = TransportConfig(**PAPER)
+    rng = np.random.default_rng(3)
+    for m in range(1, 41):
+        steps = [np.stack([_random_obs(rng) for _ in range(m)]) for _ in range(3)]
+        batch = AdaptiveController.for_env(_stub_env(config))
+        alone = [AdaptiveController.for_env(_stub_env(config)) for _ in range(m)]
+        for obs in steps:
+            together = batch.act_rows(obs)
+            for i, ctrl in enumerate(alone):
+                assert ctrl.act_rows(obs[i:i + 1]).tobytes() == together[i].tobytes(), (m, i)
+        for i, ctrl in enumerate(alone):
+            assert ctrl._estimate[0].tobytes() == batch._estimate[i].tobytes(), (m, i)
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_shortcuts_give_what_the_general_paths_give(seed, monkeypatch):
     """A team on one clock whose headings agree with its estimates takes ``act_rows``'
@@ -167,6 +185,21 @@ def test_control_law_matches_eq_27_with_transpose_torque_map():
     tau_star = motor_torques(tau, spec.wheel_radius, spec.half_track)
     limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
     np.testing.assert_allclose(u, np.clip(tau_star / limits, -1, 1), rtol=2e-5, atol=1e-6)
+
+
+def test_paper_parameterisation_gives_the_full_law_at_the_matching_estimate():
+    """P = 3 with Theta_hat = nominal acts as P = 7 with the full nominal vector: the known
+    part (y0) enters the torques."""
+    spec = TransportConfig().robot
+    rng = np.random.default_rng(7)
+    obs = {f"r{k}": _random_obs(rng) for k in range(6)}
+    paper = AdaptiveController(spec, 0.01, gains=PAPER_GAINS.replace(initial_factor=1.0), ramp_s=0.0)
+    full = AdaptiveController(spec, 0.01, gains=DEFAULT_GAINS.replace(K=PAPER_GAINS.K, initial_factor=1.0),
+                              ramp_s=0.0)
+    mine, theirs = paper.act(obs), full.act(obs)
+    for a in obs:
+        np.testing.assert_allclose(paper.last[a]["tau"], full.last[a]["tau"], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(mine[a], theirs[a], rtol=1e-6, atol=1e-7)
 
 
 def test_adaptation_law_and_switches():
