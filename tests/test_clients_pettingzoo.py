@@ -106,7 +106,6 @@ def test_render_test_with_a_display_opens_a_real_viewer():
 
 
 def test_pettingzoo_make_finds_the_env_by_its_versioned_name():
-    assert transport_env.REGISTERED
     default = pettingzoo.make("parallel", transport_env.ENV_ID)  # every field at its default
     default.reset(seed=0)
     assert default.config == transport_env.TransportConfig()
@@ -117,21 +116,6 @@ def test_pettingzoo_make_finds_the_env_by_its_versioned_name():
     assert aec.unwrapped.config.max_steps == 5
     # The unversioned name resolves to the newest version, as PettingZoo documents.
     assert isinstance(pettingzoo.make("parallel", "transport", **SMALL), transport_env.TransportEnv)
-
-
-def test_import_without_a_registry_does_not_break():
-    """A PettingZoo release without ``register`` (before 1.28): importing still works."""
-    script = textwrap.dedent("""
-        import pettingzoo
-        del pettingzoo.register
-        import transport_env
-        assert transport_env.REGISTERED is False
-        env = transport_env.parallel_env(n_robots=3, payload_mass=0.75)
-        env.reset(seed=0)
-        print("ok")
-    """)
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
 def test_each_agent_gets_its_own_info_dict():

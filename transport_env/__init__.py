@@ -37,35 +37,25 @@ def env(config: TransportConfig | None = None, render_mode: str | None = None,
                                         **fields))
 
 
-def _register() -> bool:
-    """Enter ``transport_v2`` in PettingZoo's registry, where the installed PettingZoo has one.
-
-    PettingZoo 1.28 keeps two registries (``pettingzoo.register(env_type, id,
-    entry_point)``, ``env_type`` "parallel" or "aec"); ``pettingzoo.make(env_type, id,
-    **kwargs)`` passes the kwargs to the entry point. Older releases have no registry: then
-    nothing is registered and ``transport_env.parallel_env`` is the way in.
-    """
+def _register() -> None:
+    """Enter ``transport_v2`` in PettingZoo's registries ("parallel" and "aec"), so that
+    ``pettingzoo.make(env_type, "transport_v2", **kwargs)`` passes the kwargs to the entry
+    point."""
     import pettingzoo
 
-    register = getattr(pettingzoo, "register", None)
-    registries = {"parallel": getattr(pettingzoo, "parallel_registry", None),
-                  "aec": getattr(pettingzoo, "aec_registry", None)}
-    if register is None or None in registries.values():
-        return False
+    registries = {"parallel": pettingzoo.parallel_registry, "aec": pettingzoo.aec_registry}
     for kind, entry_point in (("parallel", parallel_env), ("aec", env)):
         # Re-importing (importlib.reload) must not warn about overriding our own entry.
         known = registries[kind].values()
         if not any(spec.name == "transport" and spec.version == _VERSION for spec in known):
-            register(kind, ENV_ID, entry_point=entry_point)
-    return True
+            pettingzoo.register(kind, ENV_ID, entry_point=entry_point)
 
 
-REGISTERED = _register()
-"""Whether ``pettingzoo.make("parallel", "transport_v2")`` is available."""
+_register()
 
 
 __all__ = [
-    "ACTION_FIELDS", "ENV_ID", "OBS_FIELDS", "REGISTERED", "REWARD_TERMS", "TERMINATION_CODES",
+    "ACTION_FIELDS", "ENV_ID", "OBS_FIELDS", "REWARD_TERMS", "TERMINATION_CODES",
     "TERMINATION_REASONS", "OBS_INDEX", "ActionError", "ConfigError", "GlobalState",
     "Placement", "Policy", "RewardWeights", "RobotSpec", "TransportConfig", "TransportEnv",
     "env", "obs_field", "parallel_env", "state_fields",
