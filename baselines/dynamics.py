@@ -332,12 +332,13 @@ class Parameterisation:
     Attributes:
         name: ``"full"`` or ``"paper"``.
         names: names of the entries of ``Theta``.
+        has_offset: whether ``y0`` can be nonzero (``False``: it is always zeros, and
+            the controller does not add it).
     """
 
     name: str
     names: tuple[str, ...]
-    has_offset: bool
-    """Whether ``y0`` can be nonzero (``False``: it is always zeros)."""
+    has_offset: bool = True
 
     def nominal(self) -> np.ndarray:
         """``Theta`` of the nominal robot."""
