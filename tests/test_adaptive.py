@@ -101,16 +101,17 @@ def test_each_robot_uses_only_its_own_observation():
         np.testing.assert_array_equal(theta, runs[0][1])
 
 
-def test_a_robots_action_is_the_same_to_the_bit_in_any_batch():
+@pytest.mark.parametrize("gains", ["default", "paper"])
+def test_a_robots_action_is_the_same_to_the_bit_in_any_batch(gains):
     """``act_rows`` on M robots at once gives each row exactly what that robot alone gets,
-    for every M up to 40: no operation rounds a row by the batch it sits in (BLAS's
-    (M, k) @ (k, k) products do)."""
+    for every M up to 40 (P = 7 and P = 3): no operation rounds a row by the batch it
+    sits in (BLAS's (M, k) @ (k, k) products do)."""
     config = TransportConfig(**PAPER)
     rng = np.random.default_rng(3)
     for m in range(1, 41):
         steps = [np.stack([_random_obs(rng) for _ in range(m)]) for _ in range(3)]
-        batch = AdaptiveController.for_env(_stub_env(config))
-        alone = [AdaptiveController.for_env(_stub_env(config)) for _ in range(m)]
+        batch = AdaptiveController.for_env(_stub_env(config), gains)
+        alone = [AdaptiveController.for_env(_stub_env(config), gains) for _ in range(m)]
         for obs in steps:
             together = batch.act_rows(obs)
             for i, ctrl in enumerate(alone):
