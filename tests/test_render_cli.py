@@ -31,9 +31,10 @@ def test_info_rejects_unknown_json_key(tmp_path, capsys):
     assert "unknown config key" in capsys.readouterr().err
 
 
-def test_bench_json_schema(tmp_path):
+def test_bench_json_schema(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--robots", "2,4", "--steps", "50", "--envs", "4", "--json", str(out)]) == 0
+    table = capsys.readouterr().out
     results = json.loads(out.read_text())["results"]
     rows = [r for r in results if r["backend"] != "adaptive"]
     assert [(r["backend"], r["n_robots"]) for r in rows] == [("serial", 2), ("vector", 2), ("serial", 4),
@@ -48,6 +49,8 @@ def test_bench_json_schema(tmp_path):
     assert [c["num_envs"] for c in costs] == [1, 4]
     for cost in costs:
         assert cost["n_robots"] == 8 and cost["us_per_step"] > 0 and cost["env_us_per_step"] > 0
+        assert cost["ratio"] == cost["us_per_step"] / cost["env_us_per_step"]
+        assert f"(act {cost['ratio']:.2f} of it)" in table  # the floor's number, in the table too
 
 
 @pytest.mark.slow

@@ -116,7 +116,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
                       f"{r.physics_steps_per_s:>10.0f} {r.ratio:>6.2f}")
             else:
                 print(f"{r.backend:>8} {r.n_robots:>3} {r.num_envs:>4}: act {r.us_per_step:.0f} us per team "
-                      f"and control step, env step {r.env_us_per_step:.0f} us")
+                      f"and control step, env step {r.env_us_per_step:.0f} us "
+                      f"(act {r.us_per_step / r.env_us_per_step:.2f} of it)")
         print("ratio = env simulated s per wall s / raw physics (mj_step or Batch.step) simulated s per "
               "wall s (same run)")
     if args.json:
