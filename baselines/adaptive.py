@@ -223,11 +223,11 @@ class AdaptiveController:
         self.freeze_on_saturation = bool(freeze_on_saturation)
         self.arm_budget_ratio = float(arm_budget_ratio)
         self.arm_budget_limit = spec.arm_limit - math.radians(arm_budget_margin_deg)
-        self.limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
+        limits = np.array([spec.wheel_torque_limit, spec.wheel_torque_limit, spec.arm_torque_limit])
         # tau* = T^T tau is tau @ T for rows of tau; dividing T's columns by the limits
         # folds the normalisation into the same product.
-        self._normalised_motor_map = transform(spec.wheel_radius, spec.half_track) / self.limits
-        self.r, self.b, self.l = spec.wheel_radius, spec.half_track, spec.arm_length
+        self._normalised_motor_map = transform(spec.wheel_radius, spec.half_track) / limits
+        self.l = spec.arm_length
         self._dt, self._half_dt, self._l = np.array(self.dt), np.array(0.5 * self.dt), np.array(self.l)
         self._freeze_limit = None if self.freeze_limit is None else np.array(self.freeze_limit)
         # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
