@@ -469,8 +469,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
 def _print_throughput(s: dict[str, float]) -> None:
     print(f"throughput: {s['agent_steps_per_s']:.0f} agent-steps/s ({s['slot_steps_per_s']:.0f} "
           f"slot-steps/s; padding {s['padding_fraction']:.0%} of slots), excluding evaluation")
-    print(f"time: env stepping {s['env_s']:.1f} s (physics inside envs {s['physics_s']:.1f} s summed "
-          f"over workers), policy inference/bookkeeping {s['inference_s']:.1f} s, learning "
+    print(f"time: env stepping {s['env_s']:.1f} s (inside the envs' step and reset {s['physics_s']:.1f} s, "
+          f"summed over workers), policy inference/bookkeeping {s['inference_s']:.1f} s, learning "
           f"{s['learn_s']:.1f} s, evaluation {s['eval_s']:.1f} s; env/learn = "
           f"{s['env_over_learn']:.2f}")
 
