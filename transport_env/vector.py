@@ -83,6 +83,8 @@ MAX_DRAWS = 100_000
 """A copy gives up finding an episode of its N after this many seed draws in a row."""
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+# The batch fields the step reads (ctrl is only written, by each batch's own rows).
+_STEP_READS = ("qpos", "qvel", "time", "xmat", "xpos", "xipos")
 _UNSTABLE = 1 + task.TERMINATION_REASONS.index(task.UNSTABLE)
 _WEIGHT_FIELDS = tuple(f.name for f in dataclasses.fields(RewardWeights))
 """Every ``RewardWeights`` field, so a field added there reaches copies with mixed weights."""
@@ -230,6 +232,7 @@ class TransportBatch:
         self.target_speed = np.zeros(k)
         self.target_heading = np.zeros(k)
         self._views: dict[str, np.ndarray] = {}
+        self._active_ids: list[np.ndarray | None] = []  # per active layout, its rows (None: all)
         self._space = None
         self._weights_all = None
 
@@ -413,21 +416,22 @@ class TransportBatch:
         self._single = len(layouts) == 1 and layouts[0].rows.all()
         if self._single:
             lay = layouts[0]
-            self._views = dict(lay.fields)
+            self._views = {name: lay.fields[name] for name in _STEP_READS}
             self._views["bad_acc"] = lay.batch.warning[:, _BADQACC, 1]
+            self._active_ids = [None]  # every row: the batch's whole arrays
             return
-        self._views = {name: np.zeros(arr.shape, arr.dtype)
-                       for name, arr in layouts[0].fields.items()}
+        self._views = {name: np.zeros(layouts[0].fields[name].shape, layouts[0].fields[name].dtype)
+                       for name in _STEP_READS}
         self._views["bad_acc"] = np.zeros(self.num_envs, dtype=np.int64)
+        self._active_ids = [np.flatnonzero(lay.rows) for lay in layouts]
         self._gather()
 
     def _gather(self) -> None:
         v = self._views
-        for lay in self._active:
-            rows = lay.rows
-            for name, arr in lay.fields.items():
-                v[name][rows] = arr[rows]
-            v["bad_acc"][rows] = lay.batch.warning[rows, _BADQACC, 1]
+        for lay, ids in zip(self._active, self._active_ids, strict=True):
+            for name in _STEP_READS:
+                v[name][ids] = lay.fields[name][ids]
+            v["bad_acc"][ids] = lay.batch.warning[ids, _BADQACC, 1]
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray):
@@ -546,8 +550,7 @@ class TransportBatch:
         flat = act.reshape(self.num_envs, -1)
         skip = self.frame_skip
         jobs = []
-        for lay in self._active:
-            ids = None if self._single else np.flatnonzero(lay.rows)
+        for lay, ids in zip(self._active, self._active_ids, strict=True):
             if ids is None:
                 lay.fields["ctrl"][:, self._action_idx] = flat
             else:
