@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import sys
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -13,7 +14,15 @@ from transport_env.benchmark.scenarios import get_scenario, paper_config
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ActionError, ConfigError
-from transport_env.vector import TransportBatch, TransportVectorEnv, assign_copies, config_source
+from transport_env.robot import RobotSpec
+from transport_env.vector import (
+    _BADQACC,
+    TransportBatch,
+    TransportVectorEnv,
+    assign_copies,
+    config_source,
+    episode_seed,
+)
 
 TOLERANCE = 1e-12
 
@@ -120,6 +129,14 @@ def test_bad_actions_and_unsupported_configs_are_refused():
     bad[1, 3, 2] = np.nan
     with pytest.raises(ActionError, match="copy 1 robot 3"):
         group.step(bad)
+    # What is not an array of numbers is refused by name, as the serial env does.
+    for not_numbers in ([[[0.0] * 3] * 8, [[0.0] * 2] * 8], np.full((2, 8, 3), "a")):
+        with pytest.raises(ActionError, match="actions must be an array of numbers"):
+            group.step(not_numbers)
+    # Huge finite actions overflow the sum the finiteness check starts from; they are
+    # clipped to +-1, as the serial env does, and both copies step on.
+    group.step(np.full((2, 8, 3), 1e308))
+    assert list(group.steps) == [1, 1]
     # Both refused as the batch is built, not at its first reset.
     with pytest.raises(ConfigError, match="wheel_rolling_resistance"):
         TransportBatch("mass-change", 8, 1, nthread=1)
@@ -154,6 +171,10 @@ def test_bad_arguments_are_refused_by_name():
     assert TransportVectorEnv("paper", copies={8: 2, 3: 0}, nthread=1).copies == {8: 2}
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
         TransportVectorEnv("paper", num_envs=1, nthread=1).reset(seed=-1)
+    # Any seed >= 0, as the serial env; copy k's stream starts at seed + k, past int64.
+    huge = TransportVectorEnv("paper", num_envs=2, nthread=1)
+    huge.reset(seed=2**63 - 1)
+    assert list(huge.groups[0].seeds) == [episode_seed(2**63 - 1, 0), episode_seed(2**63, 0)]
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
         TransportEnv(n_robots=2).reset(seed=-1)
     with pytest.raises(ConfigError, match="seed must be an integer >= 0"):
@@ -228,6 +249,70 @@ def test_vector_matches_serial_when_grasps_are_released_and_the_payload_is_groun
     assert ended_at[2] is None and contact_steps[2] == 0
     assert grounded_code not in info["termination_code"][2:]
     print(f"end={end}: ended at steps {ended_at}, steps in contact {contact_steps}")
+
+
+def test_copies_of_different_grasp_heights_drop_from_their_own():
+    """Copies of one N whose robots grasp at 0.14 m and at 0.08 m, every grasp released:
+    each payload falls, and each copy ends ``payload_drop`` at its serial twin's step,
+    its drop measured from its own start height."""
+    heights = (0.14, 0.08)
+
+    def scenario(seed):
+        return TransportConfig(n_robots=4, duration_s=2.0, end_on_payload_grounded=False,
+                               robot=RobotSpec(grasp_height=heights[seed % 2]))
+
+    base = next(b for b in range(100) if episode_seed(b, 0) % 2 == 0 and episode_seed(b + 1, 0) % 2 == 1)
+    group = TransportBatch(scenario, 4, 2, seed=base, nthread=1)
+    group.reset()
+    assert [c.robot.grasp_height for c in group.configs] == list(heights)
+    twins = [serial_twin(group, k) for k in range(2)]
+    for k, env in enumerate(twins):
+        ids = env.physics.grasp_eq.ravel()
+        env.data.eq_active[ids] = 0
+        group._layouts[group._layout_of[k]].batch.bind("eq_active")[k, ids] = 0.0
+    drop_code = task.TERMINATION_CODES[task.PAYLOAD_DROP]
+    ended_at = [None, None]
+    for step in range(1, 101):
+        _, reward, terminated, _, info = group.step(np.zeros((2, 4, 3)))
+        for k, env in enumerate(twins):
+            if ended_at[k] is not None:
+                continue
+            first = env.possible_agents[0]
+            _, s_rew, s_term, _, s_info = env.step({a: np.zeros(3) for a in env.possible_agents})
+            assert info["termination_code"][k] == s_info[first]["termination_code"], (step, k)
+            assert abs(reward[k] - s_rew[first]) <= TOLERANCE
+            if s_term[first]:
+                assert terminated[k] and info["termination_code"][k] == drop_code
+                ended_at[k] = step
+        if None not in ended_at:
+            break
+    assert None not in ended_at, ended_at  # both payloads fell the drop limit
+    print(f"ended payload_drop at steps {ended_at}")
+
+
+def test_a_blow_up_leaves_no_warning_behind_for_the_next_episode():
+    """A bad-acceleration blow-up (qfrc_applied 1e20) ends the copy ``unstable`` in both
+    envs; after the autoreset the batch row counts MuJoCo's warning from 0, as the serial
+    env's reset does, so each later blow-up counts too."""
+    config = TransportConfig(n_robots=2, duration_s=0.5)
+    group = TransportBatch(config, 2, 1, seed=0, nthread=1)
+    group.reset()
+    lay = group._layouts[group._layout_of[0]]
+    qfrc = lay.batch.bind("qfrc_applied")
+    unstable = task.TERMINATION_CODES[task.UNSTABLE]
+    for _ in range(3):
+        twin = serial_twin(group, 0)
+        twin.data.qfrc_applied[:] = 1e20
+        _, _, s_term, _, s_info = twin.step({a: np.zeros(3) for a in twin.possible_agents})
+        qfrc[0, :] = 1e20
+        _, _, terminated, _, info = group.step(np.zeros((1, 2, 3)))
+        assert s_term[twin.possible_agents[0]] and twin.termination_reason == task.UNSTABLE
+        assert terminated[0] and info["termination_code"][0] == unstable
+        # Autoreset: the row's counter is the fresh episode's, 0 as a fresh serial env's.
+        fresh = serial_twin(group, 0)
+        fresh_count = fresh.physics.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
+        assert lay.batch.warning[0, _BADQACC, 1] == fresh_count == 0
+        assert group._bad_acc[0] == 0
 
 
 def test_copies_with_different_reward_weights_match_their_serial_twins():

@@ -314,11 +314,13 @@ class TransportPhysics:
             return 0.0
         return float(self.payload_drop_of(self.data.xpos))
 
-    def payload_drop_of(self, xpos: np.ndarray) -> np.ndarray:
-        """``payload_drop`` from an xpos array with any leading batch dims."""
+    def payload_drop_of(self, xpos: np.ndarray, initial_height=None) -> np.ndarray:
+        """``payload_drop`` from an xpos array with any leading batch dims
+        (``initial_height``: this config's grasp height, or one per leading index)."""
         if not self.grasp_enabled:
             return np.zeros(xpos.shape[:-2])
-        return self.payload_initial_height - xpos[..., self.payload_body, 2]
+        start = self.payload_initial_height if initial_height is None else np.asarray(initial_height)
+        return start - xpos[..., self.payload_body, 2]
 
     def payload_angular_velocity(self) -> np.ndarray:
         """World-frame angular velocity of the payload, rad/s."""

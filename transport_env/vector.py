@@ -142,6 +142,17 @@ def assign_copies(source: ConfigFn, num_envs: int, samples: int = ASSIGNMENT_SAM
     return {int(n): int(c) for n, c in zip(ns, base, strict=True) if c > 0}
 
 
+def _numbers(actions, shape: tuple[int, ...], copy: bool = False) -> np.ndarray:
+    """``actions`` as a float array (a new one if ``copy``), or an ``ActionError`` for
+    what is not one (ragged nesting, text)."""
+    try:
+        return np.array(actions, dtype=float) if copy else np.asarray(actions, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ActionError(f"actions must be an array of numbers of shape {shape} "
+                          f"({', '.join(ACTION_FIELDS)} per robot), "
+                          f"got {type(actions).__name__}: {exc}") from None
+
+
 def _layout_key(model: mujoco.MjModel) -> tuple[int, ...]:
     # What MjData's layout depends on that differs between the payloads of one N.
     return tuple(int(getattr(model, name)) for name in ("nq", "nv", "nu", "nbody", "ngeom", "nsite",
@@ -194,7 +205,7 @@ class TransportBatch:
         self.shells: list[TransportEnv | None] = [None] * k
         self.configs: list[TransportConfig | None] = [None] * k
         self.seeds = np.zeros(k, dtype=np.int64)
-        self._copy_seed = np.zeros(k, dtype=np.int64)
+        self._copy_seed = np.zeros(k, dtype=object)  # Python ints: any seed >= 0, as the serial env
         self._draws = np.zeros(k, dtype=np.int64)
         self._episodes = np.zeros(k, dtype=np.int64)
         self._layouts: dict[tuple, _Layout] = {}
@@ -217,6 +228,7 @@ class TransportBatch:
         self._tip_cos = np.zeros(k)
         self._wheel_radius = np.zeros(k)
         self._drop_limit = np.zeros(k)
+        self._grasp_height = np.zeros(k)  # the payload's start height, its drop's zero
         self._arm_limit = np.zeros((k, 1))
         self._noise = np.zeros(k)
         self._end_on_ground = np.zeros(k, dtype=bool)
@@ -240,7 +252,7 @@ class TransportBatch:
     def reseed(self, seed: int) -> None:
         """Restart every copy's seed stream at ``seed + first_copy + k`` (from the next reset)."""
         seed = check_int_range("seed", seed, 0)
-        self._copy_seed[:] = seed + self.first_copy + np.arange(self.num_envs)
+        self._copy_seed[:] = [seed + self.first_copy + k for k in range(self.num_envs)]
         self._draws[:] = 0
         self._episodes[:] = 0
 
@@ -278,7 +290,10 @@ class TransportBatch:
             self.seeds[k] = seed
             layout = self._place(int(k), shell)
             mujoco.mj_getState(shell.model, shell.data, layout.batch.state[k], _STATE)
-            self._bad_acc[k] = layout.batch.warning[k, _BADQACC, 1]
+            # The serial env's reset (mj_resetData) zeroes its warnings; the state copied in
+            # does not hold them. A counter left at a blow-up's 1 would hide the next one.
+            layout.batch.warning[k] = 0
+        self._bad_acc[ids] = 0
         self._last_obs[ids] = obs[ids]
         self.steps[ids] = 0
         self._first[ids] = True
@@ -393,6 +408,7 @@ class TransportBatch:
         self._tip_cos[k] = math.cos(math.radians(config.tip_angle_deg))
         self._wheel_radius[k] = config.robot.wheel_radius
         self._drop_limit[k] = config.payload_drop_m
+        self._grasp_height[k] = config.robot.grasp_height
         self._arm_limit[k] = config.robot.arm_limit
         self._noise[k] = config.obs_noise
         self._end_on_ground[k] = config.grasp_enabled and config.end_on_payload_grounded
@@ -454,12 +470,15 @@ class TransportBatch:
         """The actions validated and clipped, as a new array; nothing of the copies changes."""
         if not self._views:
             raise RuntimeError("step() called before reset(); call reset() first")
-        act = np.array(actions, dtype=float)
         k, n = self.num_envs, self.n
+        act = _numbers(actions, (k, n, len(ACTION_FIELDS)), copy=True)
         if act.shape != (k, n, len(ACTION_FIELDS)):
             raise ActionError(f"actions must have shape ({k}, {n}, {len(ACTION_FIELDS)}) "
                               f"({', '.join(ACTION_FIELDS)} per robot), got {act.shape}")
-        if not math.isfinite(act.sum()):
+        # The sum is the fast test; it also overflows on huge finite actions, which are clipped.
+        with np.errstate(over="ignore"):
+            suspect = not math.isfinite(act.sum())
+        if suspect and not np.isfinite(act).all():
             bad = np.argwhere(~np.isfinite(act))[0]
             raise ActionError(f"actions must be finite; copy {self.first_copy + bad[0]} robot {bad[1]} "
                               f"has {act[bad[0], bad[1]].tolist()}")
@@ -505,9 +524,9 @@ class TransportBatch:
             for c in np.flatnonzero(grounded):
                 grounded[c] = self.shells[c].physics.payload_floor_contact_at(qpos[c])
             peak = phys.peak_speed_of(qvel, self._wheel_radius)
+            drop = phys.payload_drop_of(v["xpos"], self._grasp_height)
             code = task.termination_code(finite, peak, bad_acc - self._bad_acc, upright.min(axis=1),
-                                         phys.payload_drop_of(v["xpos"]), self._tip_cos, self._drop_limit,
-                                         payload_grounded=grounded)
+                                         drop, self._tip_cos, self._drop_limit, payload_grounded=grounded)
         self._bad_acc = bad_acc
         unstable = code == _UNSTABLE
         heading_rel = heading - self.target_heading[:, None]
@@ -669,7 +688,7 @@ class TransportVectorEnv(VectorEnv):
         return obs, {}
 
     def step(self, actions: np.ndarray):
-        actions = np.asarray(actions, dtype=float)
+        actions = _numbers(actions, (self.num_envs, len(ACTION_FIELDS)))
         if actions.shape != (self.num_envs, len(ACTION_FIELDS)):
             raise ActionError(f"actions must have shape ({self.num_envs}, {len(ACTION_FIELDS)}), "
                               f"got {actions.shape}")
