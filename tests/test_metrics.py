@@ -1,5 +1,6 @@
 """The metrics on synthetic trajectories whose answers are known."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -100,3 +101,44 @@ def test_recovery_time_after_an_event():
     speed[-1] = 0.1  # out of band at the very end: never recovered
     assert recovery_time(_traj(speed, np.full(2000, 30.0), events=(10.0,))) is None
     assert recovery_time(_traj(speed, np.full(2000, 30.0))) is None
+
+
+def test_an_event_window_starts_at_the_sample_the_env_runs_under_its_leg():
+    """Two legs at 1.5 s and 2.5 s, a payload one control step behind the target: each
+    leg is recovered one step after it starts. MuJoCo's accumulated time puts the step
+    that reaches 2.5 s at 2.4999999999999..., a sample the env already runs under the new
+    leg (``EVENT_TIME_TOLERANCE_S``); a window without the tolerance scores it under the
+    old leg, which then ends out of band and is never recovered."""
+    n = 300
+    t = np.cumsum(np.full(n, DT))  # accumulated as MuJoCo does
+    assert t[249] < 2.5  # the sample that reaches 2.5 s, under the third leg
+    v_des = np.where(t >= 2.5 - 1e-9, 0.2, np.where(t >= 1.5 - 1e-9, 0.15, 0.2))
+    gamma = np.where(t >= 2.5 - 1e-9, -30.0, np.where(t >= 1.5 - 1e-9, 90.0, 30.0))
+    lagged = np.concatenate([[0], np.arange(n - 1)])  # one control step late
+    traj = _traj(v_des[lagged], gamma[lagged], events=(1.5, 2.5))
+    traj = dataclasses.replace(traj, time=t, target_speeds=v_des, target_headings=np.radians(gamma))
+    assert recovery_time(traj) == pytest.approx(DT, abs=1e-9)
+
+
+class _Constant:
+    """A policy that commands ``value`` on every motor of every robot."""
+
+    def __init__(self, value, env):
+        self.value, self.agents = value, env.possible_agents
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, observations):
+        return {a: np.full(3, self.value) for a in observations}
+
+
+def test_effort_counts_actions_as_the_env_applies_them():
+    """A command of 5 on every motor is applied as 1: effort is 3, the scale's top."""
+    from transport_env.benchmark.evaluation import run_episode
+    from transport_env.config import TransportConfig
+
+    config = TransportConfig(n_robots=2, duration_s=0.05)
+    loud = run_episode(lambda env: _Constant(5.0, env), config, 0).metrics.effort
+    full = run_episode(lambda env: _Constant(1.0, env), config, 0).metrics.effort
+    assert loud == full == pytest.approx(3.0)

@@ -43,6 +43,9 @@ LAYOUTS = ("even", "random", "explicit")
 MAX_TARGET_SPEED = 0.5
 """m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
 MAX_TIME_S = 1e5
+# An event at t (a leg, a motor failure, a mass change) is due from t - this: MuJoCo
+# accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999.
+EVENT_TIME_TOLERANCE_S = 1e-9
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)
@@ -246,7 +249,8 @@ class TransportConfig:
         """(v_des m/s, gamma rad) in force at ``time_s``."""
         if self.schedule is None:
             return self.target_speed, self.target_heading
-        leg = next((leg for leg in reversed(self.schedule) if leg.start_s <= time_s + 1e-9), self.schedule[0])
+        due = time_s + EVENT_TIME_TOLERANCE_S
+        leg = next((leg for leg in reversed(self.schedule) if leg.start_s <= due), self.schedule[0])
         return leg.target_speed, math.radians(leg.target_heading_deg)
 
     def _check_placements(self) -> None:

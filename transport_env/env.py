@@ -12,7 +12,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from transport_env import task
-from transport_env.config import TransportConfig
+from transport_env.config import EVENT_TIME_TOLERANCE_S, TransportConfig
 from transport_env.errors import ActionError, ConfigError, check_fields, check_int_range
 from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
@@ -516,10 +516,10 @@ class TransportEnv(ParallelEnv):
         """Scheduled faults: limp motors (their commands are zeroed) and payload mass."""
         t = self.physics.data.time
         for failure in self.config.motor_failures:
-            if t >= failure.time_s - 1e-9:
+            if t >= failure.time_s - EVENT_TIME_TOLERANCE_S:
                 act[failure.robot] = 0.0
         change = self.config.mass_change
-        if change is not None and t >= change.time_s - 1e-9 and not self._mass_changed:
+        if change is not None and t >= change.time_s - EVENT_TIME_TOLERANCE_S and not self._mass_changed:
             self._set_payload_mass_factor(change.factor)
 
     def _set_payload_mass_factor(self, factor: float) -> None:

@@ -66,7 +66,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from transport_env import task
-from transport_env.config import RewardWeights, TransportConfig
+from transport_env.config import EVENT_TIME_TOLERANCE_S, RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.errors import ActionError, ConfigError, check_int_range
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
@@ -490,8 +490,8 @@ class TransportBatch:
         v = self._views
         time_now = v["time"].copy() if self._single else v["time"]
         # Events, as TransportEnv._apply_events: limp motors, then the payload's mass.
-        act[time_now[:, None] >= self._fail_time - 1e-9] = 0.0
-        changing = self._mass_pending & (time_now >= self._mass_time - 1e-9)
+        act[time_now[:, None] >= self._fail_time - EVENT_TIME_TOLERANCE_S] = 0.0
+        changing = self._mass_pending & (time_now >= self._mass_time - EVENT_TIME_TOLERANCE_S)
         if changing.any():
             for c in np.flatnonzero(changing):
                 self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
@@ -508,7 +508,7 @@ class TransportBatch:
         k, n = self.num_envs, self.n
         phys = self.physics
         self.steps += 1
-        legs = (self._leg_start <= v["time"][:, None] + 1e-9).sum(axis=1) - 1
+        legs = (self._leg_start <= v["time"][:, None] + EVENT_TIME_TOLERANCE_S).sum(axis=1) - 1
         rows = np.arange(k)
         self.target_speed = self._leg_speed[rows, legs]
         self.target_heading = self._leg_heading[rows, legs]

@@ -66,7 +66,9 @@ def run_episode(
             ("payload_yaw_rate", gs.payload_yaw_rate), ("robot_positions", gs.robot_positions),
             ("robot_headings", gs.robot_headings), ("forward_speeds", own.forward_speed.copy()),
             ("arm_angles", own.arm_angle.copy()), ("grasp_forces", gs.grasp_forces),
-            ("actions", np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents])),
+            # As the env applies them: clipped to [-1, 1].
+            ("actions", np.clip(np.stack([np.asarray(actions[a], dtype=float) for a in env.possible_agents]),
+                                -1.0, 1.0)),
             ("target_speeds", env.target_speed), ("target_headings", env.target_heading),
         ):
             rec[key].append(value)

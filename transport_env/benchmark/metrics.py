@@ -15,8 +15,10 @@ Definitions (``v`` is the payload CoM velocity, the target direction is the one 
         start point, along the final target direction) at the episode's end.
     max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
         over robots and time.
-    effort: mean over time and robots of the squared normalised action, summed over
-        the three motors (0 = idle, 3 = every motor at full torque all the time).
+    effort: mean over time and robots of the squared normalised action as the env
+        applies it (clipped to [-1, 1]), summed over the three motors (0 = idle, 3 = every
+        motor at full torque all the time). A failed robot's commands count, though its
+        motors are limp: effort measures what the policy asks for.
     max_abs_arm_deg: the largest |phi| reached by any robot.
     arm_at_stop_fraction: the share of robot-samples in the steady window with an arm
         within ``ARM_LIMIT_MARGIN_DEG`` of its joint limit, i.e. on its stop. A
@@ -44,6 +46,8 @@ import math
 from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
+
+from transport_env.config import EVENT_TIME_TOLERANCE_S
 
 SPEED_TOLERANCE = 0.05
 DIRECTION_TOLERANCE_DEG = 2.0
@@ -220,7 +224,9 @@ def _clean_time(t: float) -> float:
 def settling_time(traj: Trajectory, start_s: float, end_s: float,
                   direction_tolerance_deg: float = RECOVERY_DIRECTION_TOLERANCE_DEG) -> float | None:
     """Time after ``start_s`` from which speed and direction stay in tolerance until ``end_s``."""
-    window = (traj.time >= start_s) & (traj.time < end_s)
+    # The env's own rule for when an event is due: the sample that ends at 2.4999999999999
+    # already runs under the leg that starts at 2.5 s.
+    window = (traj.time >= start_s - EVENT_TIME_TOLERANCE_S) & (traj.time < end_s - EVENT_TIME_TOLERANCE_S)
     if not window.any():
         return None
     t = traj.time[window]
