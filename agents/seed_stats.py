@@ -59,6 +59,10 @@ def score_matrix(rows: dict[str, dict[int, dict[str, str]]], specs: list[str], c
     if missing:
         raise ConfigError(f"policies {missing} have no rows in this suite; it has {sorted(rows)}")
     episodes = sorted(set.intersection(*(set(rows[s]) for s in specs)))
+    if not episodes:
+        seen = {s: sorted(rows[s]) for s in specs}
+        raise ConfigError(f"policies {specs} share no episode seed in this suite, so no score matrix; "
+                          f"their seeds: {seen}")
     return np.array([[_value(rows[s][e][column]) for e in episodes] for s in specs])
 
 

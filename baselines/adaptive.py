@@ -533,7 +533,11 @@ class FixedGainController(AdaptiveController):
 
     @classmethod
     def for_env(cls, env, gains=None, **kwargs) -> FixedGainController:
-        return super().for_env(env, gains or "fixed", **kwargs)
+        # Its gains are what it is: another preset (``fixed-gain:paper``) would adapt.
+        if gains not in (None, "fixed"):
+            raise ConfigError(f"fixed-gain takes no argument (its gains are the 'fixed' preset), "
+                              f"got {gains!r}; adaptive:PRESET runs another preset")
+        return super().for_env(env, "fixed", **kwargs)
 
 
 CALIBRATION_S = 20.0

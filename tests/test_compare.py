@@ -4,6 +4,8 @@ import csv
 import json
 import re
 
+import pytest
+
 from transport_env.benchmark.compare import run_comparison
 from transport_env.cli import main
 
@@ -75,3 +77,11 @@ def test_the_former_flags_suite_and_suites_still_work():
     parser = build_parser()
     assert parser.parse_args(["compare", "--policies", "zero", "--suite", "paper"]).scenario == "paper"
     assert parser.parse_args(["report", "--policies", "zero", "--suites", "paper:1"]).scenarios == "paper:1"
+
+
+def test_a_seed_twice_is_refused():
+    """A seed's episode is deterministic: a repeat would count one episode twice."""
+    from transport_env.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"seeds: \[0\] listed more than once"):
+        run_comparison(["zero"], "paper", [0, 1, 0], progress=False)

@@ -55,3 +55,10 @@ def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
     assert "| B | 2 | 6 | 50% [" in out
     with pytest.raises(ConfigError, match="no rows"):
         score_matrix({"a": {}}, ["missing"], "converged")
+
+
+def test_policies_that_share_no_episode_are_refused_by_name():
+    rows = {"a": {0: {"converged": "True"}, 1: {"converged": "False"}}, "b": {5: {"converged": "True"}}}
+    with pytest.raises(ConfigError, match=r"share no episode seed .*'a': \[0, 1\], 'b': \[5\]"):
+        score_matrix(rows, ["a", "b"], "converged")
+    assert score_matrix(rows, ["a"], "converged").tolist() == [[1.0, 0.0]]

@@ -124,3 +124,15 @@ def test_a_forgotten_row_starts_as_a_fresh_controller(name):
             theta = np.arctan2(obs[:, 1], obs[:, 0]) - 0.15
             obs[:, 0], obs[:, 1] = np.cos(theta), np.sin(theta)
         np.testing.assert_array_equal(reused.act_rows(obs), fresh.act_rows(obs))
+
+
+def test_fixed_gain_takes_no_preset():
+    """fixed-gain:paper would build an adapting controller under fixed-gain's name."""
+    from transport_env.benchmark.registry import load_policy
+    from transport_env.env import TransportEnv
+    from transport_env.errors import ConfigError
+
+    env = TransportEnv(n_robots=2)
+    assert not load_policy("fixed-gain")(env).adaptation_gain.any()  # it does not adapt
+    with pytest.raises(ConfigError, match="fixed-gain takes no argument"):
+        load_policy("fixed-gain:paper")(env)

@@ -1,7 +1,10 @@
 """Compare policies on identical seeded episodes: the CSV, the summary tables, the plots.
 
 Every (policy, seed) episode is independent and deterministic, so episodes can run in
-worker processes in any order and the results equal a serial run's exactly.
+worker processes in any order and the results equal a serial run's exactly, provided
+torch runs one thread in both: the workers call ``single_threaded_inference``, and so does
+the CLI before a serial run. A library caller's serial run on torch's default threads
+can differ in a learned policy's last bits (a relative 8e-8 of a speed error, seen).
 """
 
 from __future__ import annotations
@@ -80,6 +83,9 @@ def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers
         raise ConfigError(f"policies: {twice} listed more than once")
     if not seeds:
         raise ConfigError("seeds: give at least one episode seed")
+    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
+    if repeated:  # a seed's episode is deterministic: a repeat adds a copy, not a sample
+        raise ConfigError(f"seeds: {repeated} listed more than once")
     first = get_scenario(scenario).config(seeds[0])
     for spec in policies:  # fail fast, on the first episode's config, before any worker starts
         checked_policy(spec, first)
