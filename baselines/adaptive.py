@@ -183,6 +183,10 @@ class AdaptiveController:
         check_positive("replan_threshold_deg", replan_threshold_deg)
         check_positive("control_dt", control_dt)
         check_range("ramp_s", ramp_s, 0.0, math.inf)
+        if freeze_margin_deg is not None:
+            check_range("freeze_margin_deg (deg, or None)", freeze_margin_deg, 0.0, 90.0)
+        check_positive("arm_budget_ratio", arm_budget_ratio)
+        check_range("arm_budget_margin_deg", arm_budget_margin_deg, 0.0, 90.0)
         if adapt_until_s is not None:
             check_range("adapt_until_s (s, or None)", adapt_until_s, 0.0, math.inf)
         self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
@@ -204,6 +208,8 @@ class AdaptiveController:
                                  else self.gains.initial_factor * nominal_params)
         if self.initial_estimate.shape != (p,):
             raise ConfigError(f"initial_estimate must have {p} entries ({', '.join(self.param.names)})")
+        if not np.isfinite(self.initial_estimate).all():
+            raise ConfigError(f"initial_estimate must be finite, got {self.initial_estimate.tolist()}")
         self.K = np.asarray(self.gains.K, dtype=float)
         if self.gains.adaptation_gain is not None:
             gain = np.broadcast_to(np.asarray(self.gains.adaptation_gain, dtype=float), (p,)).copy()
@@ -307,7 +313,11 @@ class AdaptiveController:
         """Actions (M, 3) for the robots in ``rows`` (an index array or slice; default:
         rows 0 .. M-1) from their observations (M, 7): the array form of ``act``, for a
         batch of robots of many copies (``transport_env.vector``). A row seen for the
-        first time (or again after ``forget``) starts as at ``reset``."""
+        first time (or again after ``forget``) starts as at ``reset``.
+
+        Every row is a robot of this controller's ``spec`` and ``control_dt``: the motor
+        map, the arm length, the limits and the step are the controller's, not the row's.
+        Copies whose configs differ in ``robot`` or ``control_dt`` need a controller each."""
         obs = np.asarray(obs, dtype=float)
         if rows is None:
             if len(obs) > len(self._known):

@@ -78,7 +78,9 @@ class NaiveController:
 
     def act_rows(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """(M, 3) float32 actions of the robots in ``rows`` (default 0 .. M-1) from their
-        (M, 7) observations, all robots in one set of numpy operations."""
+        (M, 7) observations, all robots in one set of numpy operations. Every row is a
+        robot of this controller's ``robot`` spec and ``dt`` (copies whose configs differ
+        in them need a controller each)."""
         obs = np.asarray(obs, dtype=float)
         if rows is None:
             rows = np.arange(len(obs))

@@ -525,3 +525,17 @@ def test_seed_suite():
               f"speed_err={m['speed_err']:.4f} max_arm={m['max_arm_deg']:.1f}")
     print(f"success {sum(ok)}/{len(ok)}")
     assert sum(ok) >= 14
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"initial_estimate": [math.nan] * 7}, "initial_estimate must be finite"),
+    ({"freeze_margin_deg": -200.0}, "freeze_margin_deg"),
+    ({"freeze_margin_deg": math.nan}, "freeze_margin_deg"),
+    ({"arm_budget_ratio": math.nan}, "arm_budget_ratio"), ({"arm_budget_ratio": 0.0}, "arm_budget_ratio"),
+    ({"arm_budget_margin_deg": math.inf}, "arm_budget_margin_deg"),
+])
+def test_settings_that_would_switch_a_rule_off_or_give_nan_are_refused_by_name(kwargs, field):
+    from transport_env.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=field):
+        AdaptiveController(TransportConfig().robot, 0.01, **kwargs)
