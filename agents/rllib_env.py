@@ -89,6 +89,9 @@ class TransportMultiAgentEnv(MultiAgentEnv):
 
     def __init__(self, config: dict[str, Any] | None = None):
         super().__init__()
+        # RLlib's EnvContext is a dict with the runner's index as an attribute, which the
+        # copy below would drop.
+        self._worker_index = int(getattr(config, "worker_index", 0) or 0)
         config = dict(config or {})
         fixed = config.get("transport_config")
         if fixed is not None:
@@ -102,7 +105,6 @@ class TransportMultiAgentEnv(MultiAgentEnv):
         self.reward_scale = float(config.get("reward_scale", 1.0))
         self._scale = obs_scale() if config.get(OBS_SCALE_KEY, False) else None
         self.render_mode = config.get("render_mode")
-        self._worker_index = int(getattr(config, "worker_index", 0) or 0)
         self.possible_agents = [f"robot_{i}" for i in range(max_n)]
         self.agents: list[str] = []
         space = observation_space(self._fixed or TransportConfig())  # bounds do not depend on N

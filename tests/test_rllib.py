@@ -63,6 +63,25 @@ def test_adapter_passes_rllibs_env_check_with_ordered_agents_and_spaces_built_on
     assert env.render() is None  # no render_mode: no frame, and no argument needed
 
 
+def test_runners_that_rllib_seeds_alike_play_different_episodes():
+    """RLlib seeds a sub-env's first reset with seed + worker_index + sub-env index, so
+    runner 1's sub-env 1 and runner 2's sub-env 0 get one seed: the adapter mixes in the
+    worker index, which it reads from RLlib's EnvContext."""
+    from ray.rllib.env.env_context import EnvContext
+
+    def first_seeds(worker_index, reset_seed):
+        context = EnvContext({"n_range": (2, 3), "duration_s": 0.1}, worker_index=worker_index)
+        env = TransportMultiAgentEnv(context)
+        seeds = []
+        for i in range(3):
+            env.reset(seed=reset_seed if i == 0 else None)
+            seeds.append(env._episode_seed)
+        return seeds
+
+    assert first_seeds(1, 7) != first_seeds(2, 7)
+    assert first_seeds(2, 7) == first_seeds(2, 7)
+
+
 def test_render_takes_no_argument_and_returns_a_frame():
     env = TransportMultiAgentEnv({"transport_config": TWO, "render_mode": "rgb_array"})
     env.reset(seed=0)
