@@ -336,10 +336,6 @@ class CopyGroup:
     def get_attr(self, name: str, indices: list[int]) -> list:
         return [getattr(self._target(i, name), name) for i in indices]
 
-    def set_attr(self, name: str, value: Any, indices: list[int]) -> None:
-        for i in indices:
-            setattr(self.copies[i].env, name, value)
-
     def env_method(self, name: str, args: tuple, kwargs: dict, indices: list[int]) -> list:
         return [getattr(self._target(i, name), name)(*args, **kwargs) for i in indices]
 
@@ -352,7 +348,7 @@ def dispatch(group: CopyGroup, cmd: str, data: Any) -> Any:
         if data is not None:
             group.seed(data)
         return group.reset()
-    if cmd in ("get_attr", "set_attr", "env_method"):
+    if cmd in ("get_attr", "env_method"):
         return getattr(group, cmd)(*data)
     if cmd in ("spaces", "stats"):
         return getattr(group, cmd)()

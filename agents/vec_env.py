@@ -148,6 +148,7 @@ class TransportVecEnv(VecEnv):
         # Contiguous blocks: worker w owns copies blocks[w], so slot order = copy order.
         self._blocks = [b.tolist() for b in np.array_split(np.arange(n_copies), max(n_workers, 1))]
         fractions = [(k + 1) / n_copies if stagger else 1.0 for k in range(n_copies)]
+        self.closed = False
         if n_workers == 0:
             self._groups: list[_InProcess | _Worker] = [
                 _InProcess(source, self._copy_seeds, fractions, memory)]
@@ -259,8 +260,11 @@ class TransportVecEnv(VecEnv):
         })
 
     def close(self) -> None:
+        if self.closed:  # a second close, as SB3's SubprocVecEnv allows
+            return
         for g in self._groups:
             g.close()
+        self.closed = True
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """Per slot: the attribute of the slot's copy (``render_mode``, ``n_robots``,
@@ -268,7 +272,8 @@ class TransportVecEnv(VecEnv):
         return self._per_copy("get_attr", indices, attr_name)
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        self._per_copy("set_attr", indices, attr_name, value)
+        raise AttributeError("TransportVecEnv's copies rebuild their TransportEnv whenever the episode's "
+                             "config changes, so a set attribute would not last; set_attr is not supported")
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None,
                    **method_kwargs) -> list[Any]:

@@ -150,8 +150,12 @@ def test_worker_processes_match_in_process():
     try:
         remote = rollout(venv, 50)
         assert venv.get_attr("render_mode") == [None] * venv.num_envs
+        # The copies rebuild their envs per config: a set attribute could not last.
+        with pytest.raises(AttributeError, match="set_attr is not supported"):
+            venv.set_attr("render_mode", "rgb_array")
     finally:
         venv.close()
+    venv.close()  # a second close does nothing, as SB3's SubprocVecEnv's
     for x, y in zip(local[:3], remote[:3], strict=True):
         assert np.array_equal(x, y)
     episodes = [[i.get("episode", {}).get("r") for i in step] for step in local[3]]
