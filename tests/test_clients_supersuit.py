@@ -79,6 +79,19 @@ def test_wrapper_marks_the_time_limit_as_truncation_and_seeds():
         assert _reward_sum(info) == pytest.approx(reward, rel=1e-5)
 
 
+def test_unseeded_copies_draw_different_episodes():
+    """SuperSuit cloudpickles one env into every copy, generator state and all: unseeded
+    (PPO(seed=None) never calls seed()), every copy drew the same layouts, every episode."""
+    vec = supersuit_sb3_vec_env(transport_env.parallel_env(**FIELDS), num_vec_envs=3)
+    first = vec.reset().reshape(3, N, -1)
+    assert not np.array_equal(first[0], first[1]) and not np.array_equal(first[1], first[2])
+    for a in _actions(12, 3 * N):  # through the automatic reset at the time limit
+        obs, _, dones, _ = vec.step(a)
+    assert dones.all()
+    after = obs.reshape(3, N, -1)
+    assert not np.array_equal(after[0], after[1]) and not np.array_equal(after[1], after[2])
+
+
 def test_wrapper_keeps_a_termination_a_termination(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT on the blow-up below
     vec = supersuit_sb3_vec_env(transport_env.parallel_env(**FIELDS))

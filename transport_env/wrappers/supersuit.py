@@ -1,4 +1,4 @@
-"""SuperSuit's vector env for stable-baselines3, with the two things it gets wrong fixed.
+"""SuperSuit's vector env for stable-baselines3, with what it gets wrong fixed.
 
 ``supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")`` returns an
 ``SB3VecEnvWrapper`` that
@@ -8,13 +8,16 @@
 * folds truncation into ``done`` and drops it, so SB3 never sees
   ``info["TimeLimit.truncated"]`` and treats every time-limit ending as a true termination
   (no bootstrap from the value of the terminal observation);
+* builds its copies by cloudpickling one env, generator state and all, so unseeded
+  (``PPO(..., seed=None)`` never calls ``seed()``) every copy draws the same episodes;
 
 and its ``MarkovVectorEnv`` (``pettingzoo_env_to_vec_env_v1``) writes the automatic reset's
 infos over the last step's, so the infos of an episode's last step read as a reset's: all
 ``reward_<term>`` 0 and ``termination_code`` 0, whatever ended it.
 
 ``SB3VecEnv`` is that wrapper with a ``seed()`` that reaches the next ``reset`` (SuperSuit
-gives copy ``i`` the seed ``s + i``) and a ``step_wait`` that sets ``TimeLimit.truncated``
+gives copy ``i`` the seed ``s + i``; unseeded, the first reset draws ``s`` from fresh
+entropy) and a ``step_wait`` that sets ``TimeLimit.truncated``
 as SB3's own vector envs do; ``KeepLastStepInfos`` keeps the last step's infos (the
 automatic reset's are in its ``auto_reset_infos``). Each agent is one SB3 env, and every
 agent's ``terminal_observation`` is its own, because the env gives each agent its own dict.
@@ -71,6 +74,7 @@ class SB3VecEnv(SB3VecEnvWrapper):
     def __init__(self, venv):
         super().__init__(venv)
         self._seed: int | None = None
+        self._started = False
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         self._seed = seed
@@ -79,6 +83,12 @@ class SB3VecEnv(SB3VecEnvWrapper):
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._seed = seed
+        if self._seed is None and not self._started:
+            # The copies are cloudpickled from one env, generator state and all: unseeded,
+            # every copy would draw the same episodes. A fresh base seed sets them apart,
+            # as SB3's own vector envs' separately made envs are.
+            self._seed = int(np.random.SeedSequence().generate_state(1)[0])
+        self._started = True
         observations, self.reset_infos = self.venv.reset(seed=self._seed, options=options)
         self._seed = None  # a seed is used once, as in SB3's own vector envs
         return observations
