@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import numbers
 import time
 import traceback
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory
 from transport_env.benchmark.scenarios import Scenario, get_scenario, random_config
 from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.errors import ConfigError, check_range
+from transport_env.errors import ConfigError, check_positive, check_range
 from transport_env.observation import OBS_FIELDS
 from transport_env.task import REWARD_TERMS, info_reward_terms
 from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
@@ -84,11 +85,18 @@ class ConfigSource:
     target_speed_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        allowed = (f"n_range (transport train --robots MIN-MAX) must be two integers with "
+                   f"{MIN_ROBOTS} <= min <= max <= {MAX_ROBOTS}, got {self.n_range!r}")
+        pair = isinstance(self.n_range, (tuple, list)) and len(self.n_range) == 2
+        if not pair or not all(isinstance(v, numbers.Integral) and not isinstance(v, bool)
+                               for v in self.n_range):
+            raise ConfigError(allowed)
         lo, hi = self.n_range
         if not (MIN_ROBOTS <= lo <= hi <= MAX_ROBOTS):
-            raise ConfigError(f"n_range (transport train --robots MIN-MAX) must satisfy "
-                              f"{MIN_ROBOTS} <= min <= max <= {MAX_ROBOTS}, got {self.n_range}")
+            raise ConfigError(allowed)
         object.__setattr__(self, "n_range", (int(lo), int(hi)))
+        if self.duration_s is not None:
+            check_positive("duration_s (s, or None for the scenario's own)", self.duration_s)
         pairs = self.reward.items() if isinstance(self.reward, dict) else self.reward
         try:
             object.__setattr__(self, "reward", tuple(sorted((str(k), float(v)) for k, v in pairs)))
@@ -126,7 +134,7 @@ class ConfigSource:
 
     def __call__(self, seed: int) -> TransportConfig:
         if self.scenario == RANDOM:
-            config = random_config(seed, self.n_range, self.duration_s or 40.0)
+            config = random_config(seed, self.n_range, 40.0 if self.duration_s is None else self.duration_s)
         else:
             config = _scenario(self.scenario).config(seed)
             if self.duration_s is not None:

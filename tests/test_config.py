@@ -30,10 +30,21 @@ from transport_env import ActionError, ConfigError, TransportConfig
     ({"obs_noise": -0.1}, r"obs_noise must be in"),
     # Below the floor's coefficient a tyre's would not take effect (MuJoCo takes the larger).
     ({"robot": {"wheel_friction": 0.5}}, r"robot.wheel_friction must be in \[1.0, inf\]"),
+    # With no grasp there is no payload to change or grasp force to weigh.
+    ({"grasp_enabled": False, "mass_change": {"time_s": 1.0, "factor": 2.0}},
+     r"mass_change needs grasp_enabled"),
+    ({"grasp_enabled": False, "reward": {"grasp_force": 0.1}},
+     r"reward.grasp_force must be 0 with grasp_enabled"),
 ])
 def test_bad_config_values_are_refused_with_the_field_named(fields, match):
     with pytest.raises(ConfigError, match=match):
         TransportConfig(**fields)
+
+
+def test_a_config_that_is_not_a_transport_config_is_refused_by_name():
+    for config in ({"n_robots": 2}, "scenario.json"):
+        with pytest.raises(ConfigError, match="config must be a TransportConfig"):
+            transport_env.parallel_env(config=config)
 
 
 def test_unknown_json_key_is_refused(tmp_path):
@@ -86,6 +97,8 @@ def test_config_is_frozen():
     (np.array([np.inf, 0, 0]), "must be finite"),
     (np.zeros(2), r"must have shape \(3,\)"),
     (["fast", 0, 0], r"must be 3 numbers \(right_wheel_torque, left_wheel_torque, arm_torque\)"),
+    (["1", "-0.5", "0"], r"must be 3 numbers"),  # numpy would parse the text
+    (np.array([1 + 1j, 0, 0]), r"must be 3 numbers"),  # numpy would drop the imaginary part
 ])
 def test_bad_actions_are_refused(bad, match):
     env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)

@@ -14,6 +14,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
 from stable_baselines3 import PPO  # noqa: E402
 
+from agents.env_copies import ConfigSource  # noqa: E402
 from agents.ppo_policy import PPOPolicy  # noqa: E402
 from agents.train import TrainConfig, train  # noqa: E402
 from transport_env.benchmark.evaluation import run_episode  # noqa: E402
@@ -162,6 +163,12 @@ def test_train_config_validates_and_round_trips(tmp_path):
         TrainConfig(batch_size=1000, vec_env="process")
     with pytest.raises(ConfigError, match="n_range"):
         TrainConfig(n_range=(1, 4))
+    for n_range in ((2.7, 3.9), (2,), "28", 28):  # truncated, unpacked or iterated before
+        with pytest.raises(ConfigError, match=r"n_range .* must be two integers"):
+            ConfigSource(n_range=n_range)
+    for duration in (0.0, -1.0):  # 0 became the random scenario's 40 s
+        with pytest.raises(ConfigError, match="duration_s"):
+            ConfigSource(duration_s=duration)
     with pytest.raises(ConfigError, match="unknown TrainConfig key"):
         TrainConfig.from_dict({"n_step": 64})
     for fields, match in (({"target_speed_range": (0.2,)}, r"target_speed_range must be \(low, high\)"),

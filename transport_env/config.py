@@ -239,6 +239,13 @@ class TransportConfig:
             if f.robot >= self.n_robots:
                 raise ConfigError(f"motor_failures[].robot must be in [0, {self.n_robots - 1}], "
                                   f"got {f.robot}")
+        if not self.grasp_enabled:  # no grasp, no payload in the scene
+            if self.mass_change is not None:
+                raise ConfigError("mass_change needs grasp_enabled=true (with no grasp there is no payload), "
+                                  f"got {self.mass_change}")
+            if self.reward.grasp_force:
+                raise ConfigError("reward.grasp_force must be 0 with grasp_enabled=false (no grasp, no grasp "
+                                  f"force), got {self.reward.grasp_force}")
 
     @classmethod
     def with_schedule(cls, legs, **fields: Any) -> TransportConfig:

@@ -13,7 +13,7 @@ from pettingzoo import ParallelEnv
 
 from transport_env import task
 from transport_env.config import EVENT_TIME_TOLERANCE_S, TransportConfig
-from transport_env.errors import ActionError, ConfigError, check_fields, check_int_range
+from transport_env.errors import ActionError, ConfigError, check_fields, check_int_range, real_array
 from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
 from transport_env.physics import Proprioception, TransportPhysics
@@ -316,6 +316,9 @@ class TransportEnv(ParallelEnv):
         if config is None:
             check_fields("config", fields, TransportConfig)
             config = TransportConfig(**fields)
+        elif not isinstance(config, TransportConfig):
+            raise ConfigError(f"config must be a TransportConfig (TransportConfig.from_dict and from_json "
+                              f"build one; or pass its fields as keywords), got {type(config).__name__}")
         elif fields:
             config = config.replace(**fields)
         if max_cycles is not None:
@@ -597,7 +600,7 @@ class TransportEnv(ParallelEnv):
         ):
             # Fast path: every agent, in order (what training loops send).
             try:
-                act = np.array(list(actions.values()), dtype=float)
+                act = real_array(list(actions.values()))  # a new array: clipped in place below
             except (TypeError, ValueError):  # the slow path below names the agent
                 act = None
             if act is not None and act.shape == (len(actions), n_fields) and math.isfinite(act.sum()):
@@ -609,7 +612,7 @@ class TransportEnv(ParallelEnv):
             if i is None:
                 raise ActionError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
             try:
-                arr = np.asarray(a, dtype=float)
+                arr = real_array(a)
             except (TypeError, ValueError):
                 raise ActionError(f"action for {agent} must be {n_fields} numbers "
                                   f"({', '.join(ACTION_FIELDS)}), got {a!r}") from None

@@ -10,6 +10,8 @@ import types
 import typing
 from collections.abc import Callable
 
+import numpy as np
+
 
 class ConfigError(ValueError):
     """A configuration value is out of range; the message names the field."""
@@ -17,6 +19,16 @@ class ConfigError(ValueError):
 
 class ActionError(ValueError):
     """An action is malformed (wrong shape, NaN or inf); the message names the agent."""
+
+
+def real_array(values: object, copy: bool = False) -> np.ndarray:
+    """``values`` as a float array (a new one if ``copy``), or ``TypeError``
+    (``ValueError`` if ragged) for what is not real numbers: numpy's float conversion
+    would parse text ("1"), drop an imaginary part, or take bools and objects."""
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"not real numbers (dtype {arr.dtype})")
+    return arr.astype(float, copy=copy)
 
 
 def check_finite(name: str, value: object) -> float:

@@ -68,7 +68,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from transport_env import task
 from transport_env.config import EVENT_TIME_TOLERANCE_S, RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
-from transport_env.errors import ActionError, ConfigError, check_int_range
+from transport_env.errors import ActionError, ConfigError, check_int_range, real_array
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
 from transport_env.physics import PayloadExtent
 
@@ -146,7 +146,7 @@ def _numbers(actions, shape: tuple[int, ...], copy: bool = False) -> np.ndarray:
     """``actions`` as a float array (a new one if ``copy``), or an ``ActionError`` for
     what is not one (ragged nesting, text)."""
     try:
-        return np.array(actions, dtype=float) if copy else np.asarray(actions, dtype=float)
+        return real_array(actions, copy=copy)
     except (TypeError, ValueError) as exc:
         raise ActionError(f"actions must be an array of numbers of shape {shape} "
                           f"({', '.join(ACTION_FIELDS)} per robot), "
