@@ -100,6 +100,7 @@ import numpy as np
 
 from baselines.dynamics import RobotParams, make_parameterisation, transform
 from baselines.gains import DEFAULT_GAINS, GAIN_PRESETS, Gains
+from transport_env.config import EVENT_TIME_TOLERANCE_S
 from transport_env.errors import ConfigError, check_choice, check_positive, check_range
 from transport_env.observation import OBS_INDEX
 from transport_env.robot import RobotSpec
@@ -183,10 +184,12 @@ class AdaptiveController:
         check_positive("replan_threshold_deg", replan_threshold_deg)
         check_positive("control_dt", control_dt)
         check_range("ramp_s", ramp_s, 0.0, math.inf)
+        # Both margins count down from the arm's limit; past it their rule would hold always.
+        arm_limit_deg = math.degrees(spec.arm_limit)
         if freeze_margin_deg is not None:
-            check_range("freeze_margin_deg (deg, or None)", freeze_margin_deg, 0.0, 90.0)
+            check_range("freeze_margin_deg (deg, or None)", freeze_margin_deg, 0.0, arm_limit_deg)
         check_positive("arm_budget_ratio", arm_budget_ratio)
-        check_range("arm_budget_margin_deg", arm_budget_margin_deg, 0.0, 90.0)
+        check_range("arm_budget_margin_deg", arm_budget_margin_deg, 0.0, arm_limit_deg)
         if adapt_until_s is not None:
             check_range("adapt_until_s (s, or None)", adapt_until_s, 0.0, math.inf)
         self.adapt_until_s = None if adapt_until_s is None else float(adapt_until_s)
@@ -521,7 +524,7 @@ class AdaptiveController:
         frozen = (np.zeros(len(s), dtype=bool) if self._freeze_limit is None
                   else np.abs(phi) > self._freeze_limit)
         if self.adapt_until_s is not None:
-            frozen |= age * self.dt >= self.adapt_until_s - 1e-9
+            frozen |= age * self.dt >= self.adapt_until_s - EVENT_TIME_TOLERANCE_S
         if self.freeze_on_saturation:
             saturated = np.abs(demand) >= _ONE
             if np.count_nonzero(saturated):  # rarely: .any(axis=1) costs more than this test
@@ -543,11 +546,15 @@ class FixedGainController(AdaptiveController):
 
     @classmethod
     def for_env(cls, env, gains=None, **kwargs) -> FixedGainController:
-        # Its gains are what it is: another preset (``fixed-gain:paper``) would adapt.
-        if gains not in (None, "fixed"):
-            raise ConfigError(f"fixed-gain takes no argument (its gains are the 'fixed' preset), "
+        # Not adapting is what it is: another preset (``fixed-gain:paper``) would adapt.
+        if isinstance(gains, str) and gains != "fixed":
+            raise ConfigError(f"fixed-gain takes no preset (its gains are the 'fixed' preset), "
                               f"got {gains!r}; adaptive:PRESET runs another preset")
-        return super().for_env(env, "fixed", **kwargs)
+        controller = super().for_env(env, gains or "fixed", **kwargs)
+        if controller.adaptation_gain.any():
+            raise ConfigError(f"fixed-gain does not adapt: its adaptation gain must be 0, got "
+                              f"{controller.adaptation_gain.tolist()}")
+        return controller
 
 
 CALIBRATION_S = 20.0

@@ -533,6 +533,9 @@ def test_seed_suite():
     ({"freeze_margin_deg": math.nan}, "freeze_margin_deg"),
     ({"arm_budget_ratio": math.nan}, "arm_budget_ratio"), ({"arm_budget_ratio": 0.0}, "arm_budget_ratio"),
     ({"arm_budget_margin_deg": math.inf}, "arm_budget_margin_deg"),
+    # Past the arm's 81 deg limit a margin puts its limit below 0: the rule would always hold.
+    ({"freeze_margin_deg": 85.0}, r"freeze_margin_deg .* must be in \[0.0, 81"),
+    ({"arm_budget_margin_deg": 85.0}, r"arm_budget_margin_deg must be in \[0.0, 81"),
 ])
 def test_settings_that_would_switch_a_rule_off_or_give_nan_are_refused_by_name(kwargs, field):
     from transport_env.errors import ConfigError

@@ -109,6 +109,17 @@ def test_bad_actions_are_refused(bad, match):
         env.step(actions)
 
 
+def test_actions_of_exact_numbers_are_taken():
+    """Fraction and Decimal are numbers (numpy holds them as objects), not text."""
+    from decimal import Decimal
+    from fractions import Fraction
+
+    env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
+    env.reset(seed=0)
+    env.step({"robot_0": [Fraction(1, 2), 0, 0], "robot_1": [Decimal("0.5"), 0, 0]})
+    assert env.agents == ["robot_0", "robot_1"]
+
+
 def test_unknown_agent_is_refused():
     env = transport_env.parallel_env(n_robots=2, payload_mass=0.5)
     env.reset(seed=0)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from baselines.adaptive import AdaptiveController, FixedGainController
+from baselines.gains import GAIN_PRESETS
 from baselines.naive import NaiveController
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.env import TransportEnv
@@ -134,5 +135,8 @@ def test_fixed_gain_takes_no_preset():
 
     env = TransportEnv(n_robots=2)
     assert not load_policy("fixed-gain")(env).adaptation_gain.any()  # it does not adapt
-    with pytest.raises(ConfigError, match="fixed-gain takes no argument"):
+    with pytest.raises(ConfigError, match="fixed-gain takes no preset"):
         load_policy("fixed-gain:paper")(env)
+    with pytest.raises(ConfigError, match="fixed-gain does not adapt"):  # nor by a keyword
+        FixedGainController.for_env(env, adaptation_gain=1.0)
+    assert not FixedGainController.for_env(env, GAIN_PRESETS["fixed"]).adaptation_gain.any()

@@ -43,9 +43,9 @@ LAYOUTS = ("even", "random", "explicit")
 MAX_TARGET_SPEED = 0.5
 """m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
 MAX_TIME_S = 1e5
-# An event at t (a leg, a motor failure, a mass change) is due from t - this: MuJoCo
-# accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999.
 EVENT_TIME_TOLERANCE_S = 1e-9
+"""s. An event at t (a leg, a motor failure, a mass change) is due from t minus this:
+MuJoCo accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999."""
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import decimal
 import functools
 import math
 import numbers
@@ -26,9 +27,15 @@ def real_array(values: object, copy: bool = False) -> np.ndarray:
     (``ValueError`` if ragged) for what is not real numbers: numpy's float conversion
     would parse text ("1"), drop an imaginary part, or take bools and objects."""
     arr = np.asarray(values)
+    if arr.dtype.kind == "O" and all(_is_real(v) for v in arr.flat):  # Fraction, Decimal, ...
+        return arr.astype(float)
     if arr.dtype.kind not in "fiu":
         raise TypeError(f"not real numbers (dtype {arr.dtype})")
     return arr.astype(float, copy=copy)
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (numbers.Real, decimal.Decimal)) and not isinstance(value, bool)
 
 
 def check_finite(name: str, value: object) -> float:

@@ -475,10 +475,9 @@ class TransportBatch:
         if act.shape != (k, n, len(ACTION_FIELDS)):
             raise ActionError(f"actions must have shape ({k}, {n}, {len(ACTION_FIELDS)}) "
                               f"({', '.join(ACTION_FIELDS)} per robot), got {act.shape}")
-        # The sum is the fast test; it also overflows on huge finite actions, which are clipped.
-        with np.errstate(over="ignore"):
-            suspect = not math.isfinite(act.sum())
-        if suspect and not np.isfinite(act).all():
+        # The sum is the fast test; huge finite actions overflow it (numpy warns, as in the
+        # serial env) and are clipped below.
+        if not math.isfinite(act.sum()) and not np.isfinite(act).all():
             bad = np.argwhere(~np.isfinite(act))[0]
             raise ActionError(f"actions must be finite; copy {self.first_copy + bad[0]} robot {bad[1]} "
                               f"has {act[bad[0], bad[1]].tolist()}")

@@ -78,14 +78,13 @@ def run_comparison(policies: list[str], scenario: str, seeds: list[int], workers
     """Rows for every policy x seed (in that order) and the trajectories of ``trajectory_seed``."""
     if not policies:
         raise ConfigError("policies: give at least one policy spec")
-    twice = sorted({p for p in policies if policies.count(p) > 1})
-    if twice:
-        raise ConfigError(f"policies: {twice} listed more than once")
     if not seeds:
         raise ConfigError("seeds: give at least one episode seed")
-    repeated = sorted({s for s in seeds if seeds.count(s) > 1})
-    if repeated:  # a seed's episode is deterministic: a repeat adds a copy, not a sample
-        raise ConfigError(f"seeds: {repeated} listed more than once")
+    # An episode is deterministic: a repeat would count one sample twice.
+    for name, values in (("policies", policies), ("seeds", seeds)):
+        twice = sorted({v for v in values if values.count(v) > 1})
+        if twice:
+            raise ConfigError(f"{name}: {twice} listed more than once")
     first = get_scenario(scenario).config(seeds[0])
     for spec in policies:  # fail fast, on the first episode's config, before any worker starts
         checked_policy(spec, first)
