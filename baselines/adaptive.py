@@ -236,8 +236,8 @@ class AdaptiveController:
         # tau* = T^T tau is tau @ T for rows of tau; dividing T's columns by the limits
         # folds the normalisation into the same product.
         self._normalised_motor_map = transform(spec.wheel_radius, spec.half_track) / limits
-        self.l = spec.arm_length
-        self._dt, self._half_dt, self._l = np.array(self.dt), np.array(0.5 * self.dt), np.array(self.l)
+        self._dt, self._half_dt = np.array(self.dt), np.array(0.5 * self.dt)
+        self._l = np.array(spec.arm_length)
         self._freeze_limit = None if self.freeze_limit is None else np.array(self.freeze_limit)
         # Every robot's state is a row of these arrays (``_rows``: agent -> row), so one
         # set of numpy operations serves all robots, of one team or of many copies.
