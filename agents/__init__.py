@@ -1,4 +1,4 @@
-"""Learned agents for transport_v2 (PPO with one shared policy).
+"""Learned agents for transport_v3 (PPO with one shared policy).
 
     env_copies.py   env copies as fixed rows of agent slots; the worker process loop
                     (no torch, no SB3: what runs in the workers)

@@ -1,4 +1,4 @@
-"""``TransportVecEnv``: transport_v2 as a stable-baselines3 ``VecEnv`` for one shared policy.
+"""``TransportVecEnv``: transport_v3 as a stable-baselines3 ``VecEnv`` for one shared policy.
 
 Slots. Every robot of every env copy is one VecEnv slot; all slots share one policy
 (parameter sharing, as the robots are identical and observe only themselves). Copy k
@@ -112,7 +112,7 @@ class _Worker:
 
 
 class TransportVecEnv(VecEnv):
-    """transport_v2 copies as ``n_copies * max_robots`` SB3 slots (module docstring).
+    """transport_v3 copies as ``n_copies * max_robots`` SB3 slots (module docstring).
 
     Args:
         source: where each episode's config comes from (fixes ``max_robots``).

@@ -1,1 +1,1 @@
-"""Analytic controllers for transport_v2; each implements ``transport_env.Policy``."""
+"""Analytic controllers for transport_v3; each implements ``transport_env.Policy``."""

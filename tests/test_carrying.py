@@ -193,6 +193,32 @@ def test_grasp_forces_carry_the_payload_weight():
     assert np.all(forces[:, 2] > 0)
 
 
+def _grasp_forces_from_efc(physics):
+    """Each grasp's force on the payload summed from its connects' ``efc_force`` rows
+    (DESIGN.md section 3's definition), independently of ``cfrc_ext``."""
+    d, m = physics.data, physics.model
+    forces = np.zeros((physics.n, 3))
+    rows = np.flatnonzero(d.efc_type[: d.nefc] == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY))
+    for row in rows:
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_EQUALITY, int(d.efc_id[row]))
+        robot = int(name.split("_")[1])
+        forces[robot, (row - rows[0]) % 3] -= d.efc_force[row]
+    return forces
+
+
+def test_grasp_forces_are_the_connects_efc_forces():
+    # From the arms' cfrc_ext, which mujoco.batch binds; to the last bit of the efc rows'
+    # sum, under full-torque random commands that load the grasps sideways.
+    env = transport_env.parallel_env(n_robots=5, payload_mass=0.8, layout="random")
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        env.step({a: rng.choice([-1.0, 1.0], 3) for a in env.agents})
+        expected = _grasp_forces_from_efc(env.physics)
+        assert np.abs(expected[:, :2]).max() > 1e-3  # the grasps are loaded sideways
+        assert np.array_equal(env.physics.grasp_forces(), expected)
+
+
 SHAPES = {  # robust episodes with each payload shape (checked below)
     "rectangle": 0, "disk": 1, "polygon": 2,
 }

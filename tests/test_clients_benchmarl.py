@@ -1,4 +1,4 @@
-"""BenchMARL as a client: ``transport_v2`` as a task, MAPPO run to completion on a tiny budget."""
+"""BenchMARL as a client: ``transport_v3`` as a task, MAPPO run to completion on a tiny budget."""
 
 import json
 
@@ -33,8 +33,8 @@ def tiny_budget(folder) -> ExperimentConfig:
 
 
 def test_task_is_registered_and_loads_its_yaml():
-    assert task_config_registry["transport/transport_v2"] is TransportTask.TRANSPORT_V2
-    task = TransportTask.TRANSPORT_V2.get_from_yaml()
+    assert task_config_registry["transport/transport_v3"] is TransportTask.TRANSPORT_V3
+    task = TransportTask.TRANSPORT_V3.get_from_yaml()
     assert task.config == {"n_robots": 4, "max_cycles": 500}
     assert task.max_steps(None) == 500
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
@@ -46,18 +46,18 @@ def test_bad_task_config_is_refused_by_name(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("n_robots: 4\npayload_colour: red\n")
     with pytest.raises(ConfigError, match="payload_colour"):
-        TransportTask.TRANSPORT_V2.get_from_yaml(str(path))
+        TransportTask.TRANSPORT_V3.get_from_yaml(str(path))
 
 
 def test_mappo_runs_to_completion_on_a_tiny_budget(tmp_path):
-    task = TransportTask.TRANSPORT_V2.get_task(config={"n_robots": 4, "max_cycles": 50})
+    task = TransportTask.TRANSPORT_V3.get_task(config={"n_robots": 4, "max_cycles": 50})
     experiment = Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
                             model_config=MlpConfig.get_from_yaml(), seed=0, config=tiny_budget(tmp_path))
     experiment.run()
     assert experiment.n_iters_performed == 2 and experiment.total_frames == 200
     # The evaluation JSON (marl-eval's format, which BenchMARL's reports read) was written.
     (report,) = tmp_path.rglob("*.json")
-    run = json.loads(report.read_text())["transport"]["transport_v2"]["mappo"]["seed_0"]
+    run = json.loads(report.read_text())["transport"]["transport_v3"]["mappo"]["seed_0"]
     assert len(run["absolute_metrics"]["return"]) == 1
     # The per-agent infos reach BenchMARL's logs as they are: one series per reward term.
     logged = {p.stem for p in tmp_path.rglob("collection_robot_info_*.csv")}

@@ -12,7 +12,7 @@ from transport_env import OBS_FIELDS
 def test_parallel_api(n, small_disk):
     env = transport_env.parallel_env(**small_disk(n, duration_s=1.0))
     parallel_api_test(env, num_cycles=150)
-    assert env.metadata["name"] == "transport_v2"
+    assert env.metadata["name"] == "transport_v3"
     assert env.possible_agents == [f"robot_{i}" for i in range(n)]
 
 

@@ -152,7 +152,6 @@ def test_default_reward_is_symmetric_about_the_target_speed():
 
 def test_grasp_force_term_is_the_peak_horizontal_grasp_force_over_the_even_weight_share():
     from transport_env.config import RewardWeights
-    from transport_env.errors import ConfigError
     from transport_env.vector import TransportBatch
 
     weights = RewardWeights(grasp_force=2.0)
@@ -174,6 +173,12 @@ def test_grasp_force_term_is_the_peak_horizontal_grasp_force_over_the_even_weigh
     env0.reset(seed=3)
     _, rewards, _, _, infos = env0.step({a: np.full(3, 0.5) for a in env0.agents})
     assert infos["robot_0"]["reward_grasp_force"] == 0.0
-    # The vector env cannot read constraint forces, so it refuses the weight by name.
-    with pytest.raises(ConfigError, match="reward.grasp_force"):
-        TransportBatch(config, n_robots=4, num_envs=1).reset(seed=0)
+    # The vector env reads the same forces from the batch's cfrc_ext: the same term.
+    batch = TransportBatch(config, n_robots=4, num_envs=1, nthread=1)
+    batch.reset(seed=3)
+    env.reset(seed=int(batch.seeds[0]))  # the batch's copy 0 draws its episode seeds
+    for _ in range(20):
+        actions = rng.uniform(-1, 1, (1, 4, 3))
+        _, _, _, _, info = batch.step(actions)
+        _, _, _, _, infos = env.step(dict(zip(env.agents, actions[0], strict=True)))
+        assert info["reward_terms"]["grasp_force"][0] == infos["robot_0"]["reward_grasp_force"] != 0.0

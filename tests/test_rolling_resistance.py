@@ -21,13 +21,13 @@ WHEEL_COMMAND = -0.5  # the even layout faces both robots inwards; reversing par
 SETTLE_STEPS = 1500  # 3 s at 2 ms: ten drag time constants m_t / f_xi
 
 
-def _steady_speed(c_rr: float) -> tuple[float, float, RobotSpec]:
+def _steady_speed(c_rr: float, command: float = WHEEL_COMMAND) -> tuple[float, float, RobotSpec]:
     spec = RobotSpec(wheel_rolling_resistance=c_rr)
     physics = TransportPhysics(TransportConfig(n_robots=2, layout="even", grasp_enabled=False,
                                                payload_mass=0.5, robot=spec))
     physics.reset(_layout(physics))
     controls = np.zeros((2, 3))
-    controls[:, :2] = WHEEL_COMMAND
+    controls[:, :2] = command
     physics.set_controls(controls)
     physics.step(SETTLE_STEPS)
     speed = physics.proprioception().forward_speed
@@ -67,6 +67,23 @@ def test_rolling_drag_is_c_rr_times_the_wheel_load(c_rr):
     assert math.isclose(free_speed, drive / params.f_xi, rel_tol=0.01)
     assert math.isclose(speed, (drive - c_rr * load) / params.f_xi, rel_tol=0.01)
     assert speed < free_speed
+
+
+DRAG_TOLERANCE = 1e-3
+"""Relative; measured 6e-5 to 6e-4 over these speeds (the fade below 5 mm/s of rim speed
+and the cap at rest are far from them)."""
+
+
+@pytest.mark.parametrize("command", [-0.2, -0.4, -0.6])  # 0.08, 0.20, 0.32 m/s at C_rr 0.1
+def test_steady_drag_is_c_rr_f_n_over_mass_change_speeds(command):
+    # mass-change carries at 0.2 m/s on C_rr 0.1; the drag a steady robot feels is what its
+    # motors push beyond the viscous drag f_xi v.
+    speed, load, spec = _steady_speed(0.1, command)
+    params = RobotParams.from_spec(spec)
+    drive = 2 * abs(command) * spec.wheel_torque_limit / spec.wheel_radius
+    drag = drive - params.f_xi * speed
+    assert 0.05 < speed < 0.4
+    assert abs(drag / (0.1 * load) - 1.0) < DRAG_TOLERANCE
 
 
 def test_a_parked_robot_stays_parked():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import sys
 
@@ -27,11 +28,15 @@ from transport_env.vector import (
 TOLERANCE = 1e-12
 
 
+KINDS = 6
+
+
 def eventful(seed: int):
     """robust's episodes, cut to 0.3 s and given events: limp motors, a mass change, a
-    schedule of legs and sensor noise, by seed."""
+    schedule of legs, sensor noise, rolling resistance with a mass change, and the
+    grasp-force reward term, by seed."""
     config = get_scenario("robust").config(seed).replace(duration_s=0.3)
-    kind = seed % 4
+    kind = seed % KINDS
     if kind == 0:
         return config.replace(motor_failures=({"robot": 1, "time_s": 0.05},))
     if kind == 1:
@@ -41,7 +46,13 @@ def eventful(seed: int):
                  "target_heading_deg": config.target_heading_deg},
                 {"start_s": 0.12, "target_speed": 0.1, "target_heading_deg": config.target_heading_deg + 60})
         return config.replace(schedule=legs)
-    return config.replace(obs_noise=1.0)
+    if kind == 3:
+        return config.replace(obs_noise=1.0)
+    if kind == 4:
+        return config.replace(robot=dataclasses.replace(config.robot, wheel_rolling_resistance=0.1),
+                              mass_change={"time_s": 0.1, "factor": 0.5})
+    return config.replace(reward=dataclasses.replace(config.reward, grasp_force=0.5),
+                          mass_change={"time_s": 0.1, "factor": 0.5})
 
 
 def serial_twin(group: TransportBatch, k: int) -> TransportEnv:
@@ -59,13 +70,16 @@ def test_vector_matches_serial_for_mixed_n_with_events():
     ends = 0
     layouts = set()
     kinds = set()
+    squeeze = rolled = 0.0
     for _ in range(75):  # 0.75 s: each copy ends and autoresets twice
         actions = rng.uniform(-1.2, 1.2, (venv.num_envs, 3)).astype(np.float32)
         obs, reward, terminated, truncated, info = venv.step(actions)
         slot = 0
+        squeeze = max(squeeze, np.abs(info["reward_terms"]["grasp_force"]).max())
         for g, envs in zip(venv.groups, twins, strict=True):
             layouts.update(g._layouts)
-            kinds.update(int(seed) % 4 for seed in g.seeds)
+            rolled = max(rolled, max(np.abs(lay.fields["xfrc_applied"]).max() for lay in g._layouts.values()))
+            kinds.update(int(seed) % KINDS for seed in g.seeds)
             for k, env in enumerate(envs):
                 rows = slice(slot, slot + g.n)
                 s_obs, s_rew, s_term, s_trunc, s_info = env.step(dict(zip(env.possible_agents, actions[rows],
@@ -89,7 +103,8 @@ def test_vector_matches_serial_for_mixed_n_with_events():
                 slot += g.n
     assert worst_obs <= TOLERANCE and worst_reward <= TOLERANCE
     assert ends >= 2 * venv.n_copies
-    assert kinds == {0, 1, 2, 3}  # every kind of event was run
+    assert kinds == set(range(KINDS))  # every kind of event was run
+    assert squeeze > 0.0 and rolled > 0.0  # the grasp-force term and rolling moments were live
     assert len(layouts) >= 2  # payloads of one N with different MjData layouts were mixed
 
 
@@ -137,11 +152,57 @@ def test_bad_actions_and_unsupported_configs_are_refused():
     # clipped to +-1, as the serial env does, and both copies step on.
     group.step(np.full((2, 8, 3), 1e308))
     assert list(group.steps) == [1, 1]
-    # Both refused as the batch is built, not at its first reset.
-    with pytest.raises(ConfigError, match="wheel_rolling_resistance"):
-        TransportBatch("mass-change", 8, 1, nthread=1)
+    # Refused as the batch is built, not at its first reset.
     with pytest.raises(ConfigError, match=r"n_robots=3: paper draws no episode .* n_robots in \[8\]"):
         TransportBatch("paper", 3, 2, nthread=1)
+
+
+def test_mass_change_runs_on_the_batch_as_in_the_serial_env():
+    """Every copy rolls (one batch call per substep for all rows), through the mass change."""
+    def scenario(seed):
+        return get_scenario("mass-change").config(seed).replace(duration_s=0.4,
+                                                                 mass_change={"time_s": 0.2, "factor": 2.0})
+
+    batch = TransportBatch(scenario, n_robots=8, num_envs=3, nthread=2)
+    batch.reset(seed=5)
+    twins = [serial_twin(batch, k) for k in range(3)]
+    rng = np.random.default_rng(2)
+    for step in range(40):
+        actions = rng.uniform(-1, 1, (3, 8, 3))
+        _, reward, _, truncated, _ = batch.step(actions)
+        for k, env in enumerate(twins):
+            _, s_rew, _, s_trunc, _ = env.step(dict(zip(env.possible_agents, actions[k], strict=True)))
+            assert abs(reward[k] - s_rew[env.possible_agents[0]]) <= TOLERANCE
+            assert truncated[k] == s_trunc[env.possible_agents[0]] == (step == 39)
+            if step < 39:
+                assert np.array_equal(batch.qpos[k], env.data.qpos)
+                assert np.array_equal(batch.grasp_forces[k], env.physics.grasp_forces())
+    assert all(c.robot.wheel_rolling_resistance == 0.1 for c in batch.configs)
+
+
+def test_free_robots_without_a_payload_run_on_the_batch():
+    """``grasp_enabled=False`` (kinematics studies): robots alone, rewarded as the serial
+    env rewards them (no payload motion); mixing it with grasping copies of one N is refused."""
+    config = TransportConfig(n_robots=3, grasp_enabled=False, duration_s=0.2)
+    batch = TransportBatch(config, n_robots=3, num_envs=2, nthread=1)
+    batch.reset(seed=0)
+    twins = [serial_twin(batch, k) for k in range(2)]
+    rng = np.random.default_rng(3)
+    for _ in range(15):
+        actions = rng.uniform(-1, 1, (2, 3, 3))
+        obs, reward, _, _, _ = batch.step(actions)
+        for k, env in enumerate(twins):
+            s_obs, s_rew, _, _, _ = env.step(dict(zip(env.possible_agents, actions[k], strict=True)))
+            assert np.array_equal(batch.qpos[k], env.data.qpos)
+            assert np.abs(np.stack(list(s_obs.values())) - obs[k]).max() <= TOLERANCE
+            assert abs(reward[k] - s_rew[env.possible_agents[0]]) <= TOLERANCE
+    assert not batch.grasp_forces.any()
+
+    def mixed(seed):
+        return config.replace(grasp_enabled=bool(seed % 2), payload_mass=0.5)
+
+    with pytest.raises(ConfigError, match="must have one grasp_enabled"):
+        TransportBatch(mixed, n_robots=3, num_envs=4, nthread=1).reset(seed=0)
 
 
 @pytest.mark.parametrize("pool", [False, True])

@@ -25,21 +25,21 @@ _VERSION = int(ENV_ID.rsplit("_v", 1)[1])
 
 def parallel_env(config: TransportConfig | None = None, render_mode: str | None = None,
                  max_cycles: int | None = None, **fields):
-    """The ``transport_v2`` ParallelEnv; ``fields`` are ``TransportConfig`` fields and
+    """The ``transport_v3`` ParallelEnv; ``fields`` are ``TransportConfig`` fields and
     ``max_cycles`` (control steps) wins over ``duration_s``."""
     return TransportEnv(config=config, render_mode=render_mode, max_cycles=max_cycles, **fields)
 
 
 def env(config: TransportConfig | None = None, render_mode: str | None = None,
         max_cycles: int | None = None, **fields):
-    """The AEC form of ``transport_v2``, derived with PettingZoo's ``parallel_to_aec``."""
+    """The AEC form of ``transport_v3``, derived with PettingZoo's ``parallel_to_aec``."""
     return parallel_to_aec(parallel_env(config=config, render_mode=render_mode, max_cycles=max_cycles,
                                         **fields))
 
 
 def _register() -> None:
-    """Enter ``transport_v2`` in PettingZoo's registries ("parallel" and "aec"), so that
-    ``pettingzoo.make(env_type, "transport_v2", **kwargs)`` passes the kwargs to the entry
+    """Enter ``transport_v3`` in PettingZoo's registries ("parallel" and "aec"), so that
+    ``pettingzoo.make(env_type, "transport_v3", **kwargs)`` passes the kwargs to the entry
     point."""
     import pettingzoo
 

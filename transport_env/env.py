@@ -1,4 +1,4 @@
-"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v2``."""
+"""The PettingZoo adapter: ``TransportEnv``, a ``ParallelEnv`` named ``transport_v3``."""
 
 from __future__ import annotations
 
@@ -253,12 +253,39 @@ class TransportEnv(ParallelEnv):
 
     The arm's joint stop is compiled ``scene.ARM_STOP_COMPLIANCE`` (0.57 deg) inside
     +-81 deg, because MuJoCo's soft stops let a pressed arm go a little past its range.
-    With ``wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
-    ``C_rr r F_n`` against its rolling, with ``F_n`` its contact normal force, faded out
-    below a 5 mm/s rim speed and never more than stops the wheel within one physics step;
-    no controller model includes it. The robots hold the
-    payload's weight on their arm tips (no gravity compensation); the config refuses a
-    payload above 0.4 kg x N.
+    The robots hold the payload's weight on their arm tips (no gravity compensation); the
+    config refuses a payload above 0.4 kg x N.
+
+    ## Rolling resistance
+    With ``robot.wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
+    ``C_rr r F_n`` against its rolling, applied before every physics step, with ``F_n``
+    the wheel's vertical contact force of the step before (from ``cfrc_ext``, as the
+    vector env reads it), faded out below a 5 mm/s rim speed and never more than stops
+    the wheel within one physics step. No controller model includes it.
+    ``tests/test_rolling_resistance.py`` holds the steady drag of a driven robot to
+    ``C_rr F_n`` within 0.1% from 0.08 to 0.32 m/s (measured: within 0.07%).
+
+    MuJoCo's own rolling friction (``condim`` 6 on the wheel contacts, rolling
+    coefficient ``C_rr r``) does not reproduce this drag and is not used: while a wheel
+    rolls, the solver's soft cone raises its normal force (the two wheels' 1.75 N to
+    5-10 N, oscillating between 0 and 30 N at higher commands as the casters unload),
+    and the drag grows with it to 2.8-6.5 times ``C_rr F_n``. From
+    ``python scripts/rolling_friction_probe.py`` (a free robot on equal wheel commands,
+    5 s to settle, then a 1 s mean; drag = motor force - ``f_xi v``; 1.749 N is the two
+    wheels' load at rest):
+
+    | C_rr | command | implementation | speed, m/s | F_n, N | drag, N | drag / (C_rr 1.749 N) |
+    |---|---|---|---|---|---|---|
+    | 0.05 | -0.2 | transport_v3 | 0.1003 | 1.749 | 0.0875 | 1.000 |
+    | 0.05 | -0.2 | ``condim`` 6 | 0.0358 | 7.486 | 0.3743 | 4.280 |
+    | 0.05 | -0.4 | transport_v3 | 0.2203 | 1.749 | 0.0875 | 1.000 |
+    | 0.05 | -0.4 | ``condim`` 6 | 0.1196 | 10.11 (0.00-20.56) | 0.5352 | 6.120 |
+    | 0.1 | -0.2 | transport_v3 | 0.0806 | 1.749 | 0.1749 | 1.000 |
+    | 0.1 | -0.2 | ``condim`` 6 | 0.0107 | 4.858 | 0.4858 | 2.777 |
+    | 0.1 | -0.4 | transport_v3 | 0.2006 | 1.749 | 0.1749 | 1.000 |
+    | 0.1 | -0.4 | ``condim`` 6 | 0.0237 | 9.613 | 0.9613 | 5.496 |
+    | 0.1 | -0.6 | transport_v3 | 0.3206 | 1.749 | 0.1749 | 1.000 |
+    | 0.1 | -0.6 | ``condim`` 6 | 0.1153 | 9.43 (0.00-29.88) | 1.0878 | 6.219 |
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the
@@ -273,6 +300,15 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version History
+    * v3: the vector env runs every scenario and reward term. Grasp forces and the wheel
+      loads of the rolling resistance are read from MuJoCo's ``cfrc_ext``, which
+      ``mujoco.batch`` binds (an accelerometer in the scene makes every step compute it),
+      instead of ``efc_force`` rows and ``mj_contactForce``: the grasp forces are equal to
+      the last bit, and a wheel's load is now its vertical contact force (v2 also counted
+      a wheel rubbing another robot as load). Every episode checked (``paper``, ``robust``,
+      ``random-medium``, ``mass-change``) is bit-identical to v2. MuJoCo's own rolling
+      friction (``condim`` 6) was measured and not adopted (Rolling resistance, above). Renamed
+      ``transport_v3`` (BenchMARL: ``TransportTask.TRANSPORT_V3``).
     * v2: two fixes found by the 10^6-step soak. An episode without rolling resistance
       (``robot.wheel_rolling_resistance`` 0, the default, and every scenario but
       ``mass-change``) whose wheels stay under 50 rad/s is bit-identical to v1. The
@@ -308,7 +344,7 @@ class TransportEnv(ParallelEnv):
       defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
     """
 
-    metadata = {"name": "transport_v2", "render_modes": ["human", "rgb_array"], "render_fps": 100,
+    metadata = {"name": "transport_v3", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, config: TransportConfig | None = None, render_mode: str | None = None,

@@ -25,9 +25,6 @@ FLOOR_CONTACT_SAFETY = 1e-3
 """m added to the floor-contact pre-filter's threshold (``payload_floor_possible_of``): its
 bound is exact up to rounding, so this only absorbs floating-point error."""
 _CIRCLE_SIDES = 64  # a cylinder's rim, bounded by the circumscribed polygon
-_EQUALITY_ROW = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-"""As a plain int: comparing an int array with the pybind11 enum itself makes NumPy compare
-element by element in Python (370 us per call at N = 24, against a few us)."""
 
 
 class PayloadExtent(NamedTuple):
@@ -107,7 +104,7 @@ class TransportPhysics:
         self._wheel_stop_moment_per_rate = m.dof_M0[self._wheel_dof_flat] / m.opt.timestep
         self._not_wheel_dof = np.ones(m.nv, dtype=bool)
         self._not_wheel_dof[self._wheel_dof_flat] = False
-        self._contact_force = np.zeros(6)
+        self.arm_body = np.array([bid(f"robot_{i}_arm") for i in robots])
         self.actuators = np.array(
             [[aid(f"robot_{i}_{p}") for p in ("wheel_right", "wheel_left", "arm")] for i in robots]
         )
@@ -142,9 +139,6 @@ class TransportPhysics:
             # sharing the body frame and would ignore the site_pos set at reset.
             m.site_sameframe[self.payload_site] = 0
             m.site_sameframe[self.payload_site_top] = 0
-            self._eq_row_of = np.full(m.neq, -1)
-            self._eq_row_of[self.grasp_eq[:, 0]] = np.arange(self.n)
-            self._eq_row_of[self.grasp_eq[:, 1]] = np.arange(self.n)
             self.floor_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
             self.payload_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "payload_geom")
             self.payload_initial_height = float(config.robot.grasp_height)
@@ -220,41 +214,54 @@ class TransportPhysics:
 
     def step(self, nstep: int) -> None:
         """Advance ``nstep`` physics steps, refreshing the rolling resistance before each."""
+        m, d = self.model, self.data
         if self.rolling_resistance == 0.0:
-            mujoco.mj_step(self.model, self.data, nstep)
+            mujoco.mj_step(m, d, nstep)
             return
         for _ in range(nstep):
-            self._apply_rolling_resistance()
-            mujoco.mj_step(self.model, self.data)
+            d.xfrc_applied[self._wheel_body_flat, 3:] = self.rolling_moments_of(
+                d.cfrc_ext, d.qvel, d.xaxis, self._rolling_arm, self._wheel_radius,
+                self._wheel_stop_moment_per_rate)
+            mujoco.mj_step(m, d)
 
-    def _apply_rolling_resistance(self) -> None:
-        # An external moment about the axle, from the floor, as real rolling resistance
-        # is (the contact patch's pressure sits ahead of the axle); a joint torque
-        # would be an internal brake that also twists the chassis.
-        d = self.data
-        load = self.wheel_normal_forces().ravel()
-        rate = d.qvel[self._wheel_dof_flat]
-        moment = -self._rolling_arm * load * np.tanh(rate * self._wheel_radius / ROLLING_RESISTANCE_SPEED)
-        # Applied explicitly, from the loads of the step before, the moment could reverse
-        # a wheel's spin within one step: after a landing (loads 10-100x the static one)
-        # a wheel off the floor then chatters (v1: past 50 rad/s in the 10^6-step soak).
-        # Resistance only ever brings a wheel to rest, so the moment is capped at the one
-        # that stops it in this step (transport_v2).
-        cap = self._wheel_stop_moment_per_rate * np.abs(rate)
+    def rolling_moments_of(self, cfrc_ext: np.ndarray, qvel: np.ndarray, xaxis: np.ndarray,
+                           rolling_arm, wheel_radius, stop_moment_per_rate) -> np.ndarray:
+        """The rolling-resistance moment on every drive wheel, (..., 2N, 3) world frame, N m,
+        from MjData-shaped arrays with any leading batch dims (``rolling_arm`` C_rr r,
+        ``wheel_radius`` and ``stop_moment_per_rate`` (2N,): this config's, or one per
+        leading index, broadcastable).
+
+        An external moment about the axle, from the floor, as real rolling resistance is
+        (the contact patch's pressure sits ahead of the axle); a joint torque would be an
+        internal brake that also twists the chassis. Its size is C_rr r F_n, F_n the wheel's
+        load of the step before (``wheel_normal_forces_of``), its sign against the spin,
+        faded below ``ROLLING_RESISTANCE_SPEED``. Applied explicitly, it could reverse a
+        wheel's spin within one step: after a landing (loads 10-100x the static one) a
+        wheel off the floor then chatters (v1: past 50 rad/s in the 10^6-step soak).
+        Resistance only ever brings a wheel to rest, so the moment is capped at the one that
+        stops it in this step (transport_v2).
+
+        MuJoCo's own rolling friction (``condim`` 6) does not reproduce this drag: it
+        inflates the wheels' normal force with the rolling speed (docs/env.md, "Rolling
+        resistance")."""
+        load = self.wheel_normal_forces_of(cfrc_ext).reshape(*cfrc_ext.shape[:-2], -1)
+        rate = qvel[..., self._wheel_dof_flat]
+        moment = -rolling_arm * load * np.tanh(rate * wheel_radius / ROLLING_RESISTANCE_SPEED)
+        cap = stop_moment_per_rate * np.abs(rate)
         moment = np.minimum(np.maximum(moment, -cap), cap)
-        d.xfrc_applied[self._wheel_body_flat, 3:] = moment[:, None] * d.xaxis[self._wheel_joint_flat]
+        return moment[..., None] * xaxis[..., self._wheel_joint_flat, :]
 
     def wheel_normal_forces(self) -> np.ndarray:
-        """(N, 2) normal force of the floor on each drive wheel (right, left), N."""
-        d = self.data
-        loads = np.zeros(2 * self.n)
-        # Picked out in numpy first: this runs every physics step, and most contacts
-        # are casters'.
-        wheel = np.maximum(self._wheel_of_geom[d.contact.geom1], self._wheel_of_geom[d.contact.geom2])
-        for k in np.flatnonzero(wheel >= 0):
-            mujoco.mj_contactForce(self.model, d, int(k), self._contact_force)
-            loads[wheel[k]] += self._contact_force[0]
-        return loads.reshape(self.n, 2)
+        """(N, 2) vertical force of the floor on each drive wheel (right, left), N, at the
+        last forward computation (the step before, after ``mj_step``)."""
+        return self.wheel_normal_forces_of(self.data.cfrc_ext)
+
+    def wheel_normal_forces_of(self, cfrc_ext: np.ndarray) -> np.ndarray:
+        """``wheel_normal_forces`` from a ``cfrc_ext`` array with any leading batch dims:
+        (..., N, 2). A wheel's external force is its contacts' (the rolling moment applied
+        to it is a pure moment), and its vertical part is the floor's normal force on a
+        level floor (a wheel rubbing another robot pushes sideways)."""
+        return cfrc_ext[..., self._wheel_body_flat, 5].reshape(*cfrc_ext.shape[:-2], self.n, 2)
 
     # ------------------------------------------------------------------ robots
     def proprioception(self) -> Proprioception:
@@ -358,26 +365,21 @@ class TransportPhysics:
     def grasp_forces(self) -> np.ndarray:
         """(N, 3) net constraint force of each grasp on the payload, world frame, N.
 
-        Read from the ``efc_force`` rows (``efc_type == mjCNSTR_EQUALITY``) of the two
-        ``connect`` equalities of each robot's hinge grasp, summed per robot: the pair's
-        couple (equal and opposite horizontal forces over ``GRASP_HINGE_SPAN``, the
-        moment that keeps the payload level) cancels in the sum, which is the force the
-        grasp transmits. MuJoCo's rows act on site1 (the arm tip); the payload receives
-        the opposite, which is what is returned here, so at rest the z components add
-        up to the payload's weight.
-        """
-        d = self.data
-        nefc = d.nefc
-        forces = np.zeros((self.n, 3))
-        rows = np.flatnonzero(d.efc_type[:nefc] == _EQUALITY_ROW)
-        if rows.size:
-            robot = self._eq_row_of[d.efc_id[rows]]
-            # Every equality is a connect (3 rows, x y z, consecutive); an inactive
-            # one (eq_active = 0) has no rows at all.
-            component = np.arange(rows.size) % 3
-            keep = robot >= 0
-            np.add.at(forces, (robot[keep], component[keep]), -d.efc_force[rows[keep]])
-        return forces
+        The opposite of the arm's ``cfrc_ext`` (its force part): the arm touches nothing,
+        so its external force is the sum of its grasp's two ``connect`` forces. The pair's
+        couple (equal and opposite horizontal forces over ``GRASP_HINGE_SPAN``, the moment
+        that keeps the payload level) cancels in the sum, which is the force the grasp
+        transmits; the payload receives its opposite, so at rest the z components add up to
+        the payload's weight. ``cfrc_ext`` is filled by ``mj_rnePostConstraint``, which the
+        scene's ``CONSTRAINT_FORCE_SENSOR`` makes every step run; it equals the sum of the
+        connects' ``efc_force`` rows to the last bit (``tests/test_carrying.py``)."""
+        return self.grasp_forces_of(self.data.cfrc_ext)
+
+    def grasp_forces_of(self, cfrc_ext: np.ndarray) -> np.ndarray:
+        """``grasp_forces`` from a ``cfrc_ext`` array with any leading batch dims: (..., N, 3)."""
+        if not self.grasp_enabled:
+            return np.zeros((*cfrc_ext.shape[:-2], self.n, 3))
+        return -cfrc_ext[..., self.arm_body, 3:]
 
     def payload_floor_contact(self) -> bool:
         """Is the payload touching the floor now: does MuJoCo's collision, run on the current

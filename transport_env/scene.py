@@ -75,6 +75,14 @@ CASTER_CONDIM = 1
 """Casters are frictionless (normal force only); priority makes MuJoCo use their
 contact parameters instead of mixing in the floor's friction."""
 
+CONSTRAINT_FORCE_SENSOR = "constraint_forces"
+"""An accelerometer, read by nothing: a sensor of the acceleration stage makes every
+``mj_step`` (and ``mujoco.batch``'s step) run ``mj_rnePostConstraint``, which fills
+``cfrc_ext``, each body's external force from contacts and equality constraints. The
+grasp forces (the arms' ``cfrc_ext``) and the wheel loads of the rolling resistance (the
+wheels') are read from it, in the serial env and from the batch alike (``mujoco.batch``
+binds ``cfrc_ext`` but not ``efc_force``)."""
+
 # Collision bits: the floor touches everything, robots touch each other, and the
 # payload, which rides above the robots, touches only the floor.
 _FLOOR_BITS = 'contype="1" conaffinity="0"'
@@ -225,7 +233,7 @@ def build_xml(config: TransportConfig) -> str:
             ("arm", config.robot.arm_torque_limit),
         )
     )
-    return f"""<mujoco model="transport_v2">
+    return f"""<mujoco model="transport_v3">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{config.physics_dt}" integrator="implicitfast" cone="elliptic"
           gravity="0 0 {-GRAVITY}"/>
@@ -253,6 +261,9 @@ def build_xml(config: TransportConfig) -> str:
   <actuator>
 {actuators}
   </actuator>
+  <sensor>
+    <accelerometer name="{CONSTRAINT_FORCE_SENSOR}" site="robot_0_grasp"/>
+  </sensor>
 </mujoco>
 """
 

@@ -42,10 +42,13 @@ exactly ``sum_k N_k`` agent slots. Within one N the payload's shape may change t
 layout (a polygon's mesh adds bounding-volume nodes); copies are then spread over one
 batch per layout, each stepping only the rows that hold its layout.
 
-Not supported (refused with ``ConfigError``): ``robot.wheel_rolling_resistance > 0``,
-whose moment the serial env recomputes from the wheel contacts before every physics
-substep, which ``mujoco.batch`` does not expose; ``grasp_enabled=False``; copies of one
-N with different ``frame_skip``.
+Rolling resistance and grasp forces come from ``cfrc_ext``, which the batch binds (the
+scene's ``CONSTRAINT_FORCE_SENSOR`` makes every step fill it): the grasp forces are the
+arms' (``TransportPhysics.grasp_forces_of``), the rolling moment of a copy with
+``robot.wheel_rolling_resistance > 0`` is recomputed from the wheels' before every physics
+substep, as in the serial env (``TransportPhysics.rolling_moments_of``), so those copies
+step one substep per batch call. Not supported (refused with ``ConfigError``): copies of
+one N with different ``frame_skip`` or ``grasp_enabled``.
 """
 
 from __future__ import annotations
@@ -83,8 +86,11 @@ MAX_DRAWS = 100_000
 """A copy gives up finding an episode of its N after this many seed draws in a row."""
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-# The batch fields the step reads (ctrl is only written, by each batch's own rows).
+# The batch fields the step reads (ctrl and xfrc_applied are only written, by each batch's
+# own rows); cfrc_ext only when a reward term reads the grasp forces.
 _STEP_READS = ("qpos", "qvel", "time", "xmat", "xpos", "xipos")
+_BOUND = (*_STEP_READS, "ctrl", "cfrc_ext", "xaxis", "xfrc_applied")
+_NO_ROWS = np.zeros(0, dtype=np.int64)  # a layout's plain rows when all of them roll
 _UNSTABLE = 1 + task.TERMINATION_REASONS.index(task.UNSTABLE)
 _WEIGHT_FIELDS = tuple(f.name for f in dataclasses.fields(RewardWeights))
 """Every ``RewardWeights`` field, so a field added there reaches copies with mixed weights."""
@@ -168,8 +174,7 @@ class _Layout:
         self.batch = mujoco.batch.Batch(model, nsim, nthread)
         b = self.batch
         # Bound once, before any call: a derived field bound between calls reads zero.
-        self.fields = {name: b.bind(name) for name in ("qpos", "qvel", "ctrl", "time", "xmat", "xpos",
-                                                       "xipos")}
+        self.fields = {name: b.bind(name) for name in _BOUND}
         self.models: list[mujoco.MjModel] = [self.idle_model] * nsim
         self.rows = np.zeros(nsim, dtype=bool)
         self.dirty = True
@@ -233,6 +238,10 @@ class TransportBatch:
         self._noise = np.zeros(k)
         self._end_on_ground = np.zeros(k, dtype=bool)
         self._extent = PayloadExtent(*(np.zeros(k) for _ in PayloadExtent._fields))
+        self._rolling_arm = np.zeros((k, 1))  # C_rr r: the rolling moment per newton of load
+        self._stop_moment = np.zeros((k, 2 * n))  # TransportPhysics._wheel_stop_moment_per_rate
+        self._rolling = np.zeros(k, dtype=bool)
+        self._even_share = np.ones((k, 1))  # the payload's weight over N, N (reward.grasp_force)
         self._weights: list = [None] * k
         # Episode state.
         self.steps = np.zeros(k, dtype=np.int64)
@@ -293,6 +302,8 @@ class TransportBatch:
             # The serial env's reset (mj_resetData) zeroes its warnings; the state copied in
             # does not hold them. A counter left at a blow-up's 1 would hide the next one.
             layout.batch.warning[k] = 0
+            # A rolling copy's first moment is zero (its wheels start at rest), which the
+            # state copied in holds; its later ones come from the batch's outputs.
         self._bad_acc[ids] = 0
         self._last_obs[ids] = obs[ids]
         self.steps[ids] = 0
@@ -313,16 +324,34 @@ class TransportBatch:
             if self.physics is None:
                 self.physics = shell.physics
                 self.frame_skip = config.frame_skip
+                self.grasp_enabled = config.grasp_enabled
                 self._space = observation_space(config)
                 self._action_idx = shell.physics.actuators.ravel()
             elif config.frame_skip != self.frame_skip:
                 raise ConfigError(f"every episode of n_robots={self.n} must have one frame_skip "
                                   f"(control_dt / physics_dt); got {config.frame_skip} and {self.frame_skip}")
+            elif config.grasp_enabled != self.grasp_enabled:
+                # The payload's bodies come first in the model: without them every robot
+                # index shifts, and one set of index arrays serves all copies of an N.
+                raise ConfigError(f"every episode of n_robots={self.n} must have one grasp_enabled; "
+                                  f"got {config.grasp_enabled} and {self.grasp_enabled}")
         self.configs[k] = config
         self._episode_constants(k, config)
-        for field, value in zip(self._extent, shell.physics.payload_extent, strict=True):
-            field[k] = value  # each copy's payload shape
+        physics = shell.physics
+        self._rolling_arm[k] = physics._rolling_arm
+        self._stop_moment[k] = physics._wheel_stop_moment_per_rate
+        self._rolling[k] = physics.rolling_resistance > 0.0
+        if config.grasp_enabled:
+            for field, value in zip(self._extent, physics.payload_extent, strict=True):
+                field[k] = value  # each copy's payload shape
+            self._even_share[k] = self._payload_share(shell)
         return shell
+
+    @staticmethod
+    def _payload_share(shell: TransportEnv) -> float:
+        """The payload's weight over N, as the serial env's reward reads it."""
+        model = shell.model
+        return model.body_mass[shell.physics.payload_body] * -model.opt.gravity[2] / shell.config.n_robots
 
     def _check_source(self, scenario) -> None:
         """Refuse now, rather than at the first reset, a scenario that draws no episode of
@@ -346,15 +375,7 @@ class TransportBatch:
                           f"0-{ASSIGNMENT_SAMPLES - 1}; it draws n_robots in {sorted(drawn)}")
 
     def _check(self, config: TransportConfig) -> None:
-        if config.robot.wheel_rolling_resistance != 0.0:
-            raise ConfigError("robot.wheel_rolling_resistance must be 0 in the vector env (the serial env "
-                              "recomputes it from wheel contacts every physics step, which mujoco.batch "
-                              f"does not expose), got {config.robot.wheel_rolling_resistance}")
-        if config.reward.grasp_force:
-            raise ConfigError("reward.grasp_force must be 0 in the vector env (it reads constraint forces, "
-                              f"which mujoco.batch does not expose), got {config.reward.grasp_force}")
-        if not config.grasp_enabled:
-            raise ConfigError("grasp_enabled must be true in the vector env")
+        """Refuse a config the vector env cannot run (every TransportConfig runs today)."""
 
     def _place(self, k: int, shell: TransportEnv) -> _Layout:
         """The batch of copy k's MjData layout (made on first need), with k's row in it."""
@@ -407,7 +428,7 @@ class TransportBatch:
         self._max_steps[k] = config.max_steps
         self._tip_cos[k] = math.cos(math.radians(config.tip_angle_deg))
         self._wheel_radius[k] = config.robot.wheel_radius
-        self._drop_limit[k] = config.payload_drop_m
+        self._drop_limit[k] = config.payload_drop_m if config.grasp_enabled else math.inf
         self._grasp_height[k] = config.robot.grasp_height
         self._arm_limit[k] = config.robot.arm_limit
         self._noise[k] = config.obs_noise
@@ -494,6 +515,7 @@ class TransportBatch:
         if changing.any():
             for c in np.flatnonzero(changing):
                 self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
+                self._even_share[c] = self._payload_share(self.shells[c])
                 self._layouts[self._layout_of[c]].dirty = True
             self._mass_pending &= ~changing
             self._sync_models()
@@ -519,7 +541,9 @@ class TransportBatch:
             # The serial env's test (TransportPhysics.payload_floor_contact): the numpy
             # pre-filter over all copies, MuJoCo's collision on the shell's scratch data
             # for the few it cannot rule out.
-            grounded = self._end_on_ground & finite & phys.payload_floor_possible_of(qpos, self._extent)
+            grounded = self._end_on_ground & finite
+            if grounded.any():
+                grounded &= phys.payload_floor_possible_of(qpos, self._extent)
             for c in np.flatnonzero(grounded):
                 grounded[c] = self.shells[c].physics.payload_floor_contact_at(qpos[c])
             peak = phys.peak_speed_of(qvel, self._wheel_radius)
@@ -536,11 +560,17 @@ class TransportBatch:
             for c in noisy:  # each copy's own generator, in the serial env's order
                 measured[:, c] += sensor_noise(self.shells[c]._rng, n, float(self._noise[c]))
         obs = build_observations(*measured, self.target_speed[:, None], self._space)
-        vel, omega = phys.payload_motion_of(v["xmat"], qvel, v["xpos"], v["xipos"])
+        if self.grasp_enabled:
+            vel, omega = phys.payload_motion_of(v["xmat"], qvel, v["xpos"], v["xipos"])
+        else:  # the serial env's: no payload, no motion
+            vel = omega = np.zeros((k, 3))
         previous = np.where(self._first[:, None, None], act, self._last_act)
+        share = None
+        if np.any(self._weights_all.grasp_force):
+            share = np.linalg.norm(self.grasp_forces[..., :2], axis=-1) / self._even_share
         terms = task.reward_terms(task.PayloadMotion(vel[:, :2], omega[:, 2]), self.target_speed,
                                   self.target_heading, act, arm, self._arm_limit, self._weights_all,
-                                  previous_actions=previous)
+                                  previous_actions=previous, grasp_share=share)
         if unstable.any():
             obs[unstable] = self._last_obs[unstable]
             for value in terms.values():
@@ -564,7 +594,9 @@ class TransportBatch:
 
     def _physics_jobs(self, act: np.ndarray) -> list[Callable[[], None]]:
         """One call per batch that writes its rows' controls and steps them; the calls
-        release the GIL, so ``TransportVectorEnv`` may run those of several groups at once."""
+        release the GIL, so ``TransportVectorEnv`` may run those of several groups at once.
+        Rows with rolling resistance step one substep at a time, their wheels' moments
+        recomputed in between (``_set_rolling_moments``), as the serial env does."""
         flat = act.reshape(self.num_envs, -1)
         skip = self.frame_skip
         jobs = []
@@ -573,16 +605,46 @@ class TransportBatch:
                 lay.fields["ctrl"][:, self._action_idx] = flat
             else:
                 lay.fields["ctrl"][np.ix_(ids, self._action_idx)] = flat[ids]
+            rows = np.arange(self.num_envs) if ids is None else ids
+            rolls = self._rolling[rows]
+            if not rolls.any():
+                plain, rolling = ids, None  # None: every row, in one call
+            else:
+                plain = rows[~rolls] if not rolls.all() else _NO_ROWS
+                rolling = rows[rolls]
 
-            def job(lay=lay, ids=ids):
-                try:
-                    lay.batch.step(ids, nstep=skip)
-                except mujoco.batch.SimulationError as exc:
-                    # Those copies kept their state; they end "unstable", as a blow-up does.
-                    self._failed_sims[exc.ids] = True
+            def job(lay=lay, plain=plain, rolling=rolling):
+                if plain is not _NO_ROWS:
+                    self._step_rows(lay, plain, skip)
+                if rolling is None:
+                    return
+                for _ in range(skip):
+                    live = rolling[~self._failed_sims[rolling]]
+                    if live.size == 0:
+                        return
+                    self._step_rows(lay, live, 1)
+                    f = lay.fields
+                    self._set_rolling_moments(lay, live, f["cfrc_ext"][live], f["qvel"][live],
+                                              f["xaxis"][live])
 
             jobs.append(job)
         return jobs
+
+    def _step_rows(self, lay: _Layout, rows: np.ndarray | None, nstep: int) -> None:
+        try:
+            lay.batch.step(rows, nstep=nstep)
+        except mujoco.batch.SimulationError as exc:
+            # Those copies kept their state; they end "unstable", as a blow-up does.
+            self._failed_sims[exc.ids] = True
+
+    def _set_rolling_moments(self, lay: _Layout, rows: np.ndarray, cfrc_ext: np.ndarray, qvel: np.ndarray,
+                             xaxis: np.ndarray) -> None:
+        """Write the next substep's rolling moments of copies ``rows`` (the serial env's
+        ``TransportPhysics.step``), from their arrays of the last forward pass."""
+        phys = self.physics
+        moments = phys.rolling_moments_of(cfrc_ext, qvel, xaxis, self._rolling_arm[rows],
+                                          self._wheel_radius[rows, None], self._stop_moment[rows])
+        lay.fields["xfrc_applied"][rows[:, None], phys._wheel_body_flat[None, :], 3:] = moments
 
     # ------------------------------------------------------------------ inspection
     @property
@@ -594,6 +656,18 @@ class TransportBatch:
     def qvel(self) -> np.ndarray:
         """(K, nv) every copy's generalised velocities now (a copy)."""
         return self._views["qvel"].copy()
+
+    @property
+    def grasp_forces(self) -> np.ndarray:
+        """(K, N, 3) each grasp's force on its copy's payload at the last step's forward pass,
+        world frame, N (``TransportPhysics.grasp_forces``; zeros without a grasp)."""
+        if self._single:
+            cfrc = self._active[0].fields["cfrc_ext"]
+        else:
+            cfrc = np.zeros_like(self._active[0].fields["cfrc_ext"])
+            for lay, ids in zip(self._active, self._active_ids, strict=True):
+                cfrc[ids] = lay.fields["cfrc_ext"][ids]
+        return self.physics.grasp_forces_of(cfrc)
 
     @property
     def observation_space(self) -> spaces.Box:

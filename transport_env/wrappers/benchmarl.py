@@ -1,11 +1,11 @@
-"""``transport_v2`` as a BenchMARL task: ``TransportTask.TRANSPORT_V2`` (docs/frameworks.md).
+"""``transport_v3`` as a BenchMARL task: ``TransportTask.TRANSPORT_V3`` (docs/frameworks.md).
 
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
     from transport_env.wrappers.benchmarl import TransportTask
 
-    task = TransportTask.TRANSPORT_V2.get_from_yaml()      # conf/transport_v2.yaml
+    task = TransportTask.TRANSPORT_V3.get_from_yaml()      # conf/transport_v3.yaml
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
                model_config=MlpConfig.get_from_yaml(), seed=0,
                config=ExperimentConfig.get_from_yaml()).run()
@@ -28,12 +28,12 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 import transport_env
 
-CONFIG_YAML = Path(__file__).with_name("conf") / "transport_v2.yaml"
+CONFIG_YAML = Path(__file__).with_name("conf") / "transport_v3.yaml"
 """The task's default config."""
 
 
 class TransportTaskClass(PettingZooClass):
-    """The BenchMARL ``TaskClass`` of ``transport_v2``; the specs are PettingZooClass's."""
+    """The BenchMARL ``TaskClass`` of ``transport_v3``; the specs are PettingZooClass's."""
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any):
         fields = dict(self.config)
@@ -65,7 +65,7 @@ class TransportTaskClass(PettingZooClass):
 class TransportTask(Task):
     """BenchMARL's enum of this env's tasks."""
 
-    TRANSPORT_V2 = None
+    TRANSPORT_V3 = None
 
     @staticmethod
     def associated_class():
@@ -83,4 +83,4 @@ class TransportTask(Task):
 
 
 # BenchMARL's registry of "environment/task" names, which its Hydra entry point reads.
-task_config_registry.setdefault("transport/transport_v2", TransportTask.TRANSPORT_V2)
+task_config_registry.setdefault("transport/transport_v3", TransportTask.TRANSPORT_V3)
