@@ -138,6 +138,20 @@ def test_soak_cli_writes_its_json(tmp_path):
     assert sum(data["endings"].values()) == data["episodes"]
 
 
+@pytest.mark.parametrize("steps", ["-5", "0"])
+def test_soak_refuses_a_step_count_below_one(capsys, steps):
+    """``transport soak --steps -5`` ran nothing and exited 0 with an empty report; it is
+    refused, naming the option and its range, before any work (and ``run_soak`` too)."""
+    with pytest.raises(SystemExit) as exc:
+        transport_env.cli.main(["soak", "--steps", steps, "--no-progress", "--json", "-"])
+    err = capsys.readouterr()
+    assert exc.value.code == 2
+    assert "--steps" in err.err and ">= 1" in err.err, err.err
+    assert err.out == ""  # no report
+    with pytest.raises(ConfigError, match=r"steps must be an integer >= 1, got -5"):
+        run_soak(-5, progress=False)
+
+
 def test_a_kept_soak_episode_replays_exactly():
     """``replay_episode`` runs an episode of the soak again from its record: the same
     steps, ending and worst grasp stretch and arm overshoot, bit for bit."""

@@ -380,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("soak", help="random full-torque actions over random configs; counts crashes, NaN, "
                        "endings and the worst grasp stretch")
-    p.add_argument("--steps", type=int, default=100_000, help="env steps in all (default 100000)")
+    p.add_argument("--steps", type=_positive_int, default=100_000, help="env steps in all (default 100000)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the configs and actions (default 0)")
     p.add_argument("--adversarial", action="store_true", help="also structured patterns: all robots "
                    "alike, square waves, arms held at a stop, out-of-range commands")

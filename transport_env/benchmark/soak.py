@@ -24,7 +24,7 @@ import numpy as np
 from transport_env.benchmark.scenarios import _random_payload
 from transport_env.config import MotorFailure, TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.errors import ConfigError
+from transport_env.errors import ConfigError, check_int_range
 from transport_env.robot import MAX_ROLLING_RESISTANCE, RobotSpec
 
 SOAK_ROBOTS = (2, 32)
@@ -140,6 +140,7 @@ def run_soak(steps: int, seed: int = 0, adversarial: bool = False, robots: tuple
     """
     from tqdm import tqdm
 
+    check_int_range("steps", steps, 1)  # 0 or fewer ran nothing and reported a clean, empty soak
     if pattern is not None and pattern not in ADVERSARIAL_PATTERNS:
         raise ConfigError(f"pattern must be one of {', '.join(ADVERSARIAL_PATTERNS)}, got {pattern!r}")
     rng = np.random.default_rng(seed)
