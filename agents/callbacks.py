@@ -1,8 +1,10 @@
-"""SB3 callbacks for ``agents.train``: reward-term logging, evaluation, time accounting."""
+"""SB3 callbacks for ``agents.train``: reward-term logging, evaluation, time accounting,
+the progress bar (whose ``advance`` the RLlib engine shares)."""
 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -145,6 +147,39 @@ class EvaluationCallback(BaseCallback):
                "episodes": [r.metrics.as_dict() for r in results]}
         with self.log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
+
+
+def advance(bar, trained: int) -> None:
+    """Move the tqdm ``bar`` to ``trained`` timesteps (counted as its ``initial`` was).
+    Training runs whole batches (an SB3 rollout, an RLlib iteration), so the last may end
+    past the total asked for: the total is then raised to the count trained, so that the
+    bar shows what was trained and never counts past its total."""
+    if trained > bar.total:
+        bar.total = trained
+    bar.update(trained - bar.n)
+
+
+class ProgressCallback(BaseCallback):
+    """A tqdm bar of the timesteps trained, from the run's start (a resume starts at its
+    checkpoint's count). Its total is the count the run reaches: PPO trains whole rollouts
+    of ``n_steps`` x slots, so a run asked for T timesteps trains T rounded up to whole
+    rollouts (SB3's own bar has the total T and counts past it)."""
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        start = self.model.num_timesteps
+        rollout = self.model.n_steps * self.training_env.num_envs
+        asked = self.locals["total_timesteps"] - start  # SB3 passes the absolute target
+        self.bar = tqdm(total=start + math.ceil(asked / rollout) * rollout, initial=start,
+                        unit="step", dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        advance(self.bar, self.model.num_timesteps)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
 
 
 class ThroughputCallback(BaseCallback):

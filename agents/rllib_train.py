@@ -52,6 +52,7 @@ import numpy as np
 import torch as th
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
+from agents.callbacks import advance
 from agents.rllib_env import OBS_SCALE_KEY, TransportMultiAgentEnv, termination_name
 from agents.rllib_policy import META_FILE, MODULE_ID, RLlibPolicy
 from agents.train import TrainConfig, TrainResult, derived_seed
@@ -374,7 +375,7 @@ def train_rllib(cfg: TrainConfig, settings: RLlibSettings | None = None,
                 result = algo.train()
                 iterations += 1
                 now = agent_steps(result)
-                bar.update(now - timesteps)
+                advance(bar, now)  # an iteration's batch may end past the total
                 timesteps = now
                 # RLlib's per-iteration timers (ema-smoothed; summed here as an estimate).
                 sample_s += _get(result, "timers", "env_runner_sampling_timer")

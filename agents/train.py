@@ -39,7 +39,13 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from agents.batched_vec_env import BatchedVecEnv
-from agents.callbacks import EpisodeStatsCallback, EvaluationCallback, ThroughputCallback, Timers
+from agents.callbacks import (
+    EpisodeStatsCallback,
+    EvaluationCallback,
+    ProgressCallback,
+    ThroughputCallback,
+    Timers,
+)
 from agents.env_copies import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
@@ -108,7 +114,7 @@ class TrainConfig:
         reference_policy: policy spec scored once on the same episodes (None: none).
         checkpoint_freq: timesteps between checkpoints.
         out_dir: output folder.
-        progress_bar: SB3's tqdm/rich progress bar.
+        progress_bar: a tqdm bar of the timesteps trained (``callbacks.ProgressCallback``).
     """
 
     scenario: str = RANDOM
@@ -440,6 +446,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             CheckpointCallback(max(cfg.checkpoint_freq // venv.num_envs, 1), str(ckpt_dir),
                                name_prefix="ppo"),
             evaluation,
+            *([ProgressCallback()] if cfg.progress_bar else []),  # SB3's own bar counts past its total
         ])
         if cfg.vec_env == "batched":
             vector = venv.venv
@@ -451,8 +458,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             where = f"in {cfg.workers or 'no'} worker process(es)"
         print(f"transport train: {cfg.n_envs} env copies, {venv.num_envs} slots, {where}, scenario "
               f"{cfg.scenario!r}, N in {cfg.n_range}, {remaining} timesteps to go, out {out}")
-        model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None,
-                    progress_bar=cfg.progress_bar)
+        model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None)
         model_path = out / "model.zip"
         model.save(model_path)
         stats = throughput.summary()

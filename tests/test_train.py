@@ -1,6 +1,7 @@
 """`transport train --smoke`: checkpoints, TensorBoard, resume; PPOPolicy at another N."""
 
 import json
+import re
 import shutil
 import time
 from pathlib import Path
@@ -123,6 +124,40 @@ def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smok
     with pytest.raises(ConfigError, match="already at or past total_timesteps=192"):
         train(cfg, resume=checkpoint)
     assert list(out.iterdir()) == []
+
+
+def test_the_progress_bar_ends_at_the_timesteps_trained_never_past_its_total(tmp_path, capsys):
+    """PPO trains whole rollouts (the smoke's: 32 steps of 6 slots, 192), so a run asked
+    for 300 timesteps trains 384; SB3's own bar ended at 384 of a total of 300. The bar's
+    total is the count the run trains, and its count ends there."""
+    cfg = TrainConfig(out_dir=str(tmp_path), reference_policy=None).smoke().replace(total_timesteps=300)
+    result = train(cfg)
+    printed = capsys.readouterr()  # SB3's own (rich) bar wrote to stdout, tqdm writes to stderr
+    counts = [(int(n), int(total)) for n, total in re.findall(r"\b(\d+)/(\d+)\s", printed.out + printed.err)]
+    assert result.num_timesteps == 384
+    assert counts and counts[-1] == (384, 384), counts
+    assert all(n <= total for n, total in counts), counts
+
+
+def test_the_bar_of_batches_that_pass_the_total_ends_at_the_count_trained():
+    """The RLlib engine's bar (``advance``, with the agent-step counts of an iteration
+    each): a last batch past the total raises the total to the count trained, so the
+    bar never counts past its total (the smoke printed 434 of 384)."""
+    import io
+
+    from tqdm import tqdm
+
+    from agents.callbacks import advance
+
+    with tqdm(total=384, initial=0, file=io.StringIO()) as bar:  # a disabled bar counts nothing
+        seen = []
+        for trained in (146, 290, 434):  # the smoke's lifetime agent-step counts
+            advance(bar, trained)
+            seen.append((bar.n, bar.total))
+    assert seen == [(146, 384), (290, 384), (434, 434)]
+    with tqdm(total=1000, initial=600, file=io.StringIO()) as bar:  # a resume at 600: counts from it
+        advance(bar, 750)
+        assert (bar.n, bar.total) == (750, 1000)
 
 
 def test_a_fresh_run_refuses_to_overwrite(smoke_run):
