@@ -41,6 +41,38 @@ def test_bad_config_values_are_refused_with_the_field_named(fields, match):
         TransportConfig(**fields)
 
 
+TRIANGLE = [[0.4, 0.0], [-0.2, 0.3], [-0.2, -0.3]]
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"payload_size": 0.5, "payload_com_offset": (0.6, 0.6)},
+     r"payload_com_offset must lie inside the payload, less than its radius 0.5 m from its centre, "
+     r"got \(0.6, 0.6\) \(0.849 m\)"),
+    ({"payload_size": 0.5, "payload_com_offset": (0.5, 0.0)}, r"payload_com_offset .* radius 0.5 m"),
+    ({"payload_shape": "rectangle", "payload_size": (0.6, 0.4), "payload_com_offset": (0.1, 0.25)},
+     r"payload_com_offset must lie inside the payload, \|x\| < 0.3 m and \|y\| < 0.2 m \(half its "
+     r"length and width\), got \(0.1, 0.25\)"),
+    ({"payload_shape": "polygon", "payload_size": TRIANGLE, "payload_com_offset": (0.0, 0.3)},
+     r"payload_com_offset must lie inside the payload's convex polygon \(payload_size\), got \(0, 0.3\): "
+     r"beyond its edge from \(0.4, 0\) to \(-0.2, 0.3\)"),
+])
+def test_a_centre_of_mass_outside_the_payload_is_refused_by_name(fields, match):
+    """A CoM outside the outline (no plate has one) failed only at reset, in the random
+    layout's tipping check, with a message that did not name payload_com_offset."""
+    with pytest.raises(ConfigError, match=match):
+        TransportConfig(n_robots=2, payload_mass=0.4, **fields)
+
+
+@pytest.mark.parametrize("shape, size, offset", [
+    ("disk", 0.5, (0.49, 0.0)),
+    ("rectangle", (0.6, 0.4), (-0.29, 0.19)),
+    ("polygon", TRIANGLE, (0.39, 0.0)),
+])
+def test_a_centre_of_mass_just_inside_the_payload_is_taken(shape, size, offset):
+    config = TransportConfig(payload_shape=shape, payload_size=size, payload_com_offset=offset)
+    assert config.payload_com_offset == offset
+
+
 def test_a_config_that_is_not_a_transport_config_is_refused_by_name():
     for config in ({"n_robots": 2}, "scenario.json"):
         with pytest.raises(ConfigError, match="config must be a TransportConfig"):

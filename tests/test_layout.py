@@ -154,9 +154,10 @@ def test_static_grasp_loads_balance_the_weight_and_random_layouts_keep_the_margi
                 assert np.abs(moment).max() < 0.05 * np.abs(force).max()
 
 
-def test_a_payload_too_heavy_for_any_random_layout_is_a_clear_error():
-    # 0.8 kg with its centre of mass 0.85 m off centre (past the rim, as a long handle
-    # would put it): no two-robot layout holds it.
-    env = transport_env.parallel_env(n_robots=2, payload_mass=0.8, payload_com_offset=(0.6, 0.6))
-    with pytest.raises(ConfigError, match=r"layout='random' cannot carry the payload .* in 100 draws"):
-        env.reset(seed=0)
+def test_a_payload_no_random_layout_carries_is_a_clear_error():
+    # 0.8 kg with its centre of mass 0.85 m off centre, past the 0.5 m rim (as a long
+    # handle would put it): no two-robot layout holds it. It failed at reset, in the
+    # layout's tipping check; the config now refuses it by name (no plate has its CoM
+    # outside its outline), and no CoM inside a disk was found that two robots cannot hold.
+    with pytest.raises(ConfigError, match=r"payload_com_offset must lie inside the payload"):
+        transport_env.parallel_env(n_robots=2, payload_mass=0.8, payload_com_offset=(0.6, 0.6))

@@ -156,7 +156,8 @@ class TransportConfig:
             vertex list [[x, y], ...] about its own origin; m. None: a disk, ``defaults``.
         payload_mass: kg, at most ``payload_capacity``. None: ``defaults``.
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
-        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m.
+        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m; strictly
+            inside the outline.
         target_speed: desired payload speed v_des, m/s, in [0, 0.5].
         target_heading_deg: desired direction of transport, world frame, deg.
         layout: "even", "random" (seeded by ``reset(seed=...)``) or "explicit".
@@ -209,6 +210,7 @@ class TransportConfig:
         object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, size))
         object.__setattr__(self, "payload_mass", mass)
         check_body("payload_mass", self.payload_mass, 1e-6)
+        self._check_com_offset()
         factor = max(1.0, self.mass_change.factor) if self.mass_change else 1.0  # to the heaviest mass
         if self.payload_mass * factor > self.payload_capacity + 1e-12:
             name = "payload_mass" if factor == 1.0 else f"payload_mass x mass_change.factor {factor:g}"
@@ -220,6 +222,29 @@ class TransportConfig:
         check_multiple("control_dt", self.control_dt, "physics_dt", self.physics_dt)
         check_range("duration_s", self.duration_s, self.control_dt, MAX_TIME_S)
         self._check_events()
+
+    def _check_com_offset(self) -> None:
+        """The centre of mass strictly inside the outline: a plate's CoM lies within it (and a
+        CoM past the rim failed only at reset, in the layout's tipping check, unnamed)."""
+        cx, cy = self.payload_com_offset
+        got = f"got ({cx:g}, {cy:g})"
+        if self.payload_shape == "disk":
+            radius = self.payload_size
+            if math.hypot(cx, cy) >= radius:
+                raise ConfigError(f"payload_com_offset must lie inside the payload, less than its radius "
+                                  f"{radius:g} m from its centre, {got} ({math.hypot(cx, cy):.3g} m)")
+        elif self.payload_shape == "rectangle":
+            half_length, half_width = 0.5 * self.payload_size[0], 0.5 * self.payload_size[1]
+            if abs(cx) >= half_length or abs(cy) >= half_width:
+                raise ConfigError(f"payload_com_offset must lie inside the payload, |x| < {half_length:g} m "
+                                  f"and |y| < {half_width:g} m (half its length and width), {got}")
+        else:
+            vertices = self.payload_size  # counter-clockwise (convex_ccw): inside is left of each edge
+            for (ax, ay), (bx, by) in zip(vertices, vertices[1:] + vertices[:1], strict=True):
+                if (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) <= 0.0:
+                    raise ConfigError(f"payload_com_offset must lie inside the payload's convex polygon "
+                                      f"(payload_size), {got}: beyond its edge from ({ax:g}, {ay:g}) to "
+                                      f"({bx:g}, {by:g})")
 
     def _check_events(self) -> None:
         legs = self.schedule
