@@ -32,7 +32,7 @@ from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory
 from transport_env.benchmark.scenarios import Scenario, get_scenario, random_config
 from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
-from transport_env.errors import ConfigError, check_positive, check_range
+from transport_env.errors import ConfigError, check_above, check_positive
 from transport_env.observation import OBS_FIELDS
 from transport_env.task import REWARD_TERMS, info_reward_terms
 from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
@@ -74,7 +74,7 @@ class ConfigSource:
             pairs (a dict is accepted and stored as sorted pairs, to stay immutable).
             The evaluation metrics do not depend on the reward, so training may shape it.
         target_speed_range: (low, high) m/s: every episode's target speed drawn uniformly
-            from it, seeded by the episode seed (None: the scenario's own; the random
+            from it (within (0, 0.5]), seeded by the episode seed (None: the scenario's own; the random
             scenarios all use 0.2 m/s). Not for scenarios with a schedule of legs.
     """
 
@@ -112,7 +112,7 @@ class ConfigSource:
         if self.target_speed_range is not None:
             if not isinstance(self.target_speed_range, (tuple, list)) or len(self.target_speed_range) != 2:
                 raise ConfigError(f"target_speed_range must be (low, high), got {self.target_speed_range!r}")
-            low, high = (check_range("target_speed_range", v, 0.0, MAX_TARGET_SPEED)
+            low, high = (check_above("target_speed_range", v, 0.0, MAX_TARGET_SPEED)  # as target_speed
                          for v in self.target_speed_range)
             if low > high:
                 raise ConfigError(f"target_speed_range must be (low, high) with low <= high, got "

@@ -203,7 +203,7 @@ def test_target_speed_range_draws_each_episode_s_speed_from_its_seed_alone():
         speeds.append(config.target_speed)
     assert 0.1 <= min(speeds) < 0.13 and 0.27 < max(speeds) <= 0.3
     for bad, match in (((0.3, 0.1), "low <= high"),
-                       ((0.1, 0.9), r"target_speed_range must be in \[0.0, 0.5\]"),
+                       ((0.1, 0.9), r"target_speed_range must be in \(0.0, 0.5\]"),
                        ((0.2,), r"must be \(low, high\)")):
         with pytest.raises(ConfigError, match=match):
             ConfigSource(target_speed_range=bad)

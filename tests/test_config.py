@@ -21,7 +21,7 @@ from transport_env import ActionError, ConfigError, TransportConfig
     ({"payload_shape": "polygon", "payload_size": [[0, 0], [1, 0], [0.5, 0.1], [1, 1], [0, 1]]},
      r"strictly convex"),
     ({"payload_inertia": 0.0}, r"payload_inertia must be > 0"),
-    ({"target_speed": 2.0}, r"target_speed must be in \[0.0, 0.5\]"),
+    ({"target_speed": 2.0}, r"target_speed must be in \(0.0, 0.5\]"),
     ({"target_heading_deg": float("inf")}, r"target_heading_deg must be finite"),
     ({"layout": "grid"}, r"layout must be one of"),
     ({"layout": "explicit"}, r"needs placements"),
@@ -39,6 +39,28 @@ from transport_env import ActionError, ConfigError, TransportConfig
 def test_bad_config_values_are_refused_with_the_field_named(fields, match):
     with pytest.raises(ConfigError, match=match):
         TransportConfig(**fields)
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"target_speed": 0.0}, r"target_speed must be in \(0.0, 0.5\], got 0.0"),
+    ({"target_speed": -0.1}, r"target_speed must be in \(0.0, 0.5\], got -0.1"),
+    ({"schedule": [{"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 0.0},
+                   {"start_s": 5.0, "target_speed": 0.0, "target_heading_deg": 0.0}],
+      "target_speed": 0.2, "target_heading_deg": 0.0},
+     r"schedule\[\].target_speed must be in \(0.0, 0.5\], got 0.0"),
+])
+def test_a_target_speed_of_zero_or_less_is_refused_by_name(fields, match):
+    """The relative speed error (and the tolerance band) divide by v_des: a target of 0
+    was taken, and the metrics then divided by it."""
+    with pytest.raises(ConfigError, match=match):
+        TransportConfig(**fields)
+
+
+def test_a_training_target_speed_range_from_zero_is_refused_by_name():
+    from agents.env_copies import ConfigSource
+
+    with pytest.raises(ConfigError, match=r"target_speed_range must be in \(0.0, 0.5\], got 0.0"):
+        ConfigSource(target_speed_range=(0.0, 0.3))
 
 
 TRIANGLE = [[0.4, 0.0], [-0.2, 0.3], [-0.2, -0.3]]

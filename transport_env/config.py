@@ -19,6 +19,7 @@ from typing import Any
 from transport_env.defaults import payload_defaults, replace_changes
 from transport_env.errors import (
     ConfigError,
+    check_above,
     check_body,
     check_bool,
     check_choice,
@@ -42,6 +43,9 @@ PAYLOAD_SHAPES = ("disk", "rectangle", "polygon")
 LAYOUTS = ("even", "random", "explicit")
 MAX_TARGET_SPEED = 0.5
 """m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
+_TARGET_SPEED = valid(check_above, 0.0, MAX_TARGET_SPEED)
+"""v_des in (0, MAX_TARGET_SPEED]: the metrics' relative speed error and tolerance band are
+relative to v_des, and a payload at rest has no direction to score (no scenario stops)."""
 MAX_TIME_S = 1e5
 EVENT_TIME_TOLERANCE_S = 1e-9
 """s. An event at t (a leg, a motor failure, a mass change) is due from t minus this:
@@ -72,12 +76,12 @@ class Segment:
 
     Attributes:
         start_s: time the leg begins, s; the first leg begins at 0.
-        target_speed: v_des during the leg, m/s.
+        target_speed: v_des during the leg, m/s, in (0, 0.5].
         target_heading_deg: gamma during the leg, deg.
     """
 
     start_s: float = field(metadata=_TIME)
-    target_speed: float = field(metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
+    target_speed: float = field(metadata=_TARGET_SPEED)
     target_heading_deg: float = field(metadata=_FINITE)
 
 
@@ -158,7 +162,7 @@ class TransportConfig:
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
         payload_com_offset: [x, y] of the centre of mass from the shape's origin, m; strictly
             inside the outline.
-        target_speed: desired payload speed v_des, m/s, in [0, 0.5].
+        target_speed: desired payload speed v_des, m/s, in (0, 0.5].
         target_heading_deg: desired direction of transport, world frame, deg.
         layout: "even", "random" (seeded by ``reset(seed=...)``) or "explicit".
         placements: per-robot ``Placement``s; for, and only for, ``layout="explicit"``.
@@ -185,7 +189,7 @@ class TransportConfig:
     payload_mass: float | None = None
     payload_inertia: float = field(default=0.33, metadata=valid(check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
-    target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
+    target_speed: float = field(default=0.2, metadata=_TARGET_SPEED)
     target_heading_deg: float = field(default=30.0, metadata=_FINITE)
     layout: str = field(default="random", metadata=valid(check_choice, LAYOUTS))
     placements: tuple[Placement, ...] | None = None

@@ -209,7 +209,7 @@ class TransportEnv(ParallelEnv):
     | ``payload_mass`` | min(1, 0.75 x 0.4 x N) | kg, at most 0.4 kg x N (the carrying capacity) |
     | ``payload_inertia`` | 0.33 | yaw inertia about the CoM, kg m^2 (independent of the shape) |
     | ``payload_com_offset`` | [0, 0] | CoM from the shape's origin, m (unknown to the controller) |
-    | ``target_speed`` | 0.2 | m/s, 0-0.5 |
+    | ``target_speed`` | 0.2 | m/s, in (0, 0.5] |
     | ``target_heading_deg`` | 30 | direction of transport, deg |
     | ``layout`` | ``"random"`` | ``"even"``, ``"random"`` (seeded by ``reset``), ``"explicit"`` |
     | ``placements`` | none | ``"explicit"``: ``grasp_point``, ``arm_angle_deg``, ``heading_deg`` per robot|

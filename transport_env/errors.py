@@ -55,6 +55,14 @@ def check_range(name: str, value: object, low: float, high: float) -> float:
     return v
 
 
+def check_above(name: str, value: object, low: float, high: float) -> float:
+    """Check ``low < value <= high`` and finiteness: a range open at ``low``."""
+    v = check_finite(name, value)
+    if not low < v <= high:
+        raise ConfigError(f"{name} must be in ({low}, {high}], got {value!r}")
+    return v
+
+
 def check_positive(name: str, value: object) -> float:
     v = check_finite(name, value)
     if v <= 0.0:
