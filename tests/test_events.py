@@ -7,7 +7,7 @@ import pytest
 
 import transport_env
 from transport_env import ConfigError, TransportConfig
-from transport_env.config import MassChange, MotorFailure
+from transport_env.config import EVENT_TIME_TOLERANCE_S, MassChange, MotorFailure
 
 
 def test_schedule_changes_the_observed_target():
@@ -76,3 +76,32 @@ def test_mass_change_beyond_capacity_is_refused():
 def test_motor_failure_of_a_missing_robot_is_refused():
     with pytest.raises(ConfigError, match=r"motor_failures\[\].robot must be in \[0, 2\]"):
         TransportConfig(n_robots=3, payload_mass=0.6, motor_failures=[{"robot": 5, "time_s": 1.0}])
+
+
+# 0.003 s physics steps, three a control step: MuJoCo's accumulated time is 1e-9 s short
+# of 42,712 control steps there (384.408 s) by 1.2e-9 s, past EVENT_TIME_TOLERANCE_S.
+DRIFT_PHYSICS_DT, DRIFT_CONTROL_DT, DRIFT_STEP = 0.003, 0.009, 42_712
+
+
+def test_events_fire_at_their_control_step_where_the_accumulated_time_has_drifted():
+    """A motor failure and a schedule leg at 384.408 s fire at control step
+    round(384.408 / 0.009) = 42,712, though data.time is short of 384.408 s by more than
+    the tolerance there: the time comparison fired both a step late."""
+    at = DRIFT_STEP * DRIFT_CONTROL_DT
+    assert round(at / DRIFT_CONTROL_DT) == DRIFT_STEP  # config.event_step's rule
+    legs = [{"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 0.0},
+            {"start_s": at, "target_speed": 0.1, "target_heading_deg": 0.0}]
+    config = TransportConfig.with_schedule(
+        legs, n_robots=2, grasp_enabled=False, physics_dt=DRIFT_PHYSICS_DT, control_dt=DRIFT_CONTROL_DT,
+        duration_s=at + 1.0, motor_failures=[{"robot": 1, "time_s": at}])
+    env = transport_env.TransportEnv(config)
+    env.reset(seed=0)
+    full = {a: np.ones(3) for a in env.agents}
+    for _ in range(DRIFT_STEP):
+        env.step(full)
+    assert env.data.time < at - EVENT_TIME_TOLERANCE_S  # the drift this test is about
+    assert env.target_speed == 0.1  # the leg is in force from the observation after step 42,712
+    assert np.all(env.data.ctrl[env.physics.actuators[1]] == 1.0)
+    env.step(full)  # the step taken after 42,712: robot 1's motors are limp
+    assert np.all(env.data.ctrl[env.physics.actuators[1]] == 0.0)
+    assert np.all(env.data.ctrl[env.physics.actuators[0]] == 1.0)

@@ -48,8 +48,18 @@ _TARGET_SPEED = valid(check_above, 0.0, MAX_TARGET_SPEED)
 relative to v_des, and a payload at rest has no direction to score (no scenario stops)."""
 MAX_TIME_S = 1e5
 EVENT_TIME_TOLERANCE_S = 1e-9
-"""s. An event at t (a leg, a motor failure, a mass change) is due from t minus this:
-MuJoCo accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999."""
+"""s. A time due from t is due from t minus this (the adaptive controller's adapt_until_s):
+MuJoCo accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999.
+Events do not use it: they compare step counts (``event_step``), since the accumulated time
+drifts further than this (-3.3e-8 s at 2,000 s with 2 ms steps)."""
+
+
+def event_step(time_s: float, control_dt: float) -> int:
+    """The control step at which an event at ``time_s`` (a motor failure, a mass change, a
+    schedule leg) fires: ``round(time_s / control_dt)``. A failure or mass change applies to
+    the step taken after that many steps; a leg is the target from the observation after
+    that many steps on. Step counts, not MuJoCo's accumulated ``data.time``, which drifts."""
+    return round(time_s / control_dt)
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)
@@ -281,12 +291,20 @@ class TransportConfig:
         """A config whose target follows ``legs`` (Segments or dicts)."""
         return cls(**schedule_fields(legs), **fields)
 
+    def event_step(self, time_s: float) -> int:
+        """The control step of an event at ``time_s`` (module ``event_step``)."""
+        return event_step(time_s, self.control_dt)
+
     def target_at(self, time_s: float) -> tuple[float, float]:
-        """(v_des m/s, gamma rad) in force at ``time_s``."""
+        """(v_des m/s, gamma rad) in force at ``time_s``: at its control step."""
+        return self.target_at_step(self.event_step(time_s))
+
+    def target_at_step(self, step: int) -> tuple[float, float]:
+        """(v_des m/s, gamma rad) in force after ``step`` control steps."""
         if self.schedule is None:
             return self.target_speed, self.target_heading
-        due = time_s + EVENT_TIME_TOLERANCE_S
-        leg = next((leg for leg in reversed(self.schedule) if leg.start_s <= due), self.schedule[0])
+        leg = next((leg for leg in reversed(self.schedule) if self.event_step(leg.start_s) <= step),
+                   self.schedule[0])
         return leg.target_speed, math.radians(leg.target_heading_deg)
 
     def _check_placements(self) -> None:

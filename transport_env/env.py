@@ -12,7 +12,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from transport_env import task
-from transport_env.config import EVENT_TIME_TOLERANCE_S, TransportConfig
+from transport_env.config import TransportConfig
 from transport_env.errors import ActionError, ConfigError, check_fields, check_int_range, real_array
 from transport_env.layout import Layout, make_layout, static_load_problem
 from transport_env.observation import build_observations, observation_space
@@ -409,7 +409,7 @@ class TransportEnv(ParallelEnv):
         phys.step(self._frame_skip)
         self._step_count += 1
         if self.config.schedule is not None:
-            self._target_speed, self._target_heading = self.config.target_at(phys.data.time)
+            self._target_speed, self._target_heading = self.config.target_at_step(self._step_count)
 
         bad_acc = phys.warning_count(mujoco.mjtWarning.mjWARN_BADQACC)
         finite = phys.is_finite()
@@ -517,12 +517,12 @@ class TransportEnv(ParallelEnv):
     # --------------------------------------------------------------- internals
     def _apply_events(self, act: np.ndarray) -> None:
         """Scheduled faults: limp motors (their commands are zeroed) and payload mass."""
-        t = self.physics.data.time
+        k = self._step_count  # steps taken before this one (config.event_step)
         for failure in self.config.motor_failures:
-            if t >= failure.time_s - EVENT_TIME_TOLERANCE_S:
+            if k >= self.config.event_step(failure.time_s):
                 act[failure.robot] = 0.0
         change = self.config.mass_change
-        if change is not None and t >= change.time_s - EVENT_TIME_TOLERANCE_S and not self._mass_changed:
+        if change is not None and k >= self.config.event_step(change.time_s) and not self._mass_changed:
             self._set_payload_mass_factor(change.factor)
 
     def _set_payload_mass_factor(self, factor: float) -> None:

@@ -66,7 +66,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from transport_env import task
-from transport_env.config import EVENT_TIME_TOLERANCE_S, RewardWeights, TransportConfig
+from transport_env.config import RewardWeights, TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.errors import ActionError, ConfigError, check_int_range, real_array
 from transport_env.observation import OBS_FIELDS, build_observations, observation_space, sensor_noise
@@ -217,11 +217,11 @@ class TransportBatch:
         self._check_source(scenario)
         # Per-copy episode constants (rows refreshed at each reset).
         n = self.n
-        self._fail_time = np.full((k, n), math.inf)
-        self._mass_time = np.full(k, math.inf)
+        self._fail_step = np.full((k, n), math.inf)  # control steps (config.event_step)
+        self._mass_step = np.full(k, math.inf)
         self._mass_factor = np.ones(k)
         self._mass_pending = np.zeros(k, dtype=bool)
-        self._leg_start = np.full((k, 1), math.inf)
+        self._leg_start = np.full((k, 1), math.inf)  # control steps (config.event_step)
         self._leg_speed = np.zeros((k, 1))
         self._leg_heading = np.zeros((k, 1))
         self._max_steps = np.zeros(k, dtype=np.int64)
@@ -383,15 +383,16 @@ class TransportBatch:
                 layout.dirty = False
 
     def _episode_constants(self, k: int, config: TransportConfig) -> None:
-        self._fail_time[k] = math.inf
+        self._fail_step[k] = math.inf
         for failure in config.motor_failures:
-            self._fail_time[k, failure.robot] = min(self._fail_time[k, failure.robot], failure.time_s)
+            at = config.event_step(failure.time_s)
+            self._fail_step[k, failure.robot] = min(self._fail_step[k, failure.robot], at)
         change = config.mass_change
-        self._mass_time[k] = math.inf if change is None else change.time_s
+        self._mass_step[k] = math.inf if change is None else config.event_step(change.time_s)
         self._mass_factor[k] = 1.0 if change is None else change.factor
         self._mass_pending[k] = change is not None
         legs = config.schedule or ()
-        starts = [leg.start_s for leg in legs] or [0.0]
+        starts = [config.event_step(leg.start_s) for leg in legs] or [0]
         speeds = [leg.target_speed for leg in legs] or [config.target_speed]
         headings = [math.radians(leg.target_heading_deg) for leg in legs] or [config.target_heading]
         if len(starts) > self._leg_start.shape[1]:
@@ -486,11 +487,10 @@ class TransportBatch:
 
     def _apply_events(self, act: np.ndarray) -> np.ndarray:
         """Apply the events due before this step to the copies and to ``act`` (in place)."""
-        v = self._views
-        time_now = v["time"].copy() if self._single else v["time"]
-        # Events, as TransportEnv._apply_events: limp motors, then the payload's mass.
-        act[time_now[:, None] >= self._fail_time - EVENT_TIME_TOLERANCE_S] = 0.0
-        changing = self._mass_pending & (time_now >= self._mass_time - EVENT_TIME_TOLERANCE_S)
+        # Events, as TransportEnv._apply_events: limp motors, then the payload's mass, by
+        # the steps taken before this one (config.event_step).
+        act[self.steps[:, None] >= self._fail_step] = 0.0
+        changing = self._mass_pending & (self.steps >= self._mass_step)
         if changing.any():
             for c in np.flatnonzero(changing):
                 self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
@@ -507,7 +507,7 @@ class TransportBatch:
         k, n = self.num_envs, self.n
         phys = self.physics
         self.steps += 1
-        legs = (self._leg_start <= v["time"][:, None] + EVENT_TIME_TOLERANCE_S).sum(axis=1) - 1
+        legs = (self._leg_start <= self.steps[:, None]).sum(axis=1) - 1
         rows = np.arange(k)
         self.target_speed = self._leg_speed[rows, legs]
         self.target_heading = self._leg_heading[rows, legs]

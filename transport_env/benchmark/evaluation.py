@@ -88,6 +88,7 @@ def run_episode(
         arm_limit=config.robot.arm_limit,
         event_times=event_times(config),
         payload_grounded_fraction=grounded / max(steps, 1),
+        control_dt=config.control_dt,
     )
     metrics = episode_metrics(traj, seed)
     return EpisodeResult(metrics, traj if record else None, time.perf_counter() - start)

@@ -47,7 +47,7 @@ from dataclasses import MISSING, Field, asdict, dataclass, field, fields
 
 import numpy as np
 
-from transport_env.config import EVENT_TIME_TOLERANCE_S
+from transport_env.config import event_step
 
 SPEED_TOLERANCE = 0.05
 DIRECTION_TOLERANCE_DEG = 2.0
@@ -80,6 +80,13 @@ class Trajectory:
     arm_limit: float
     event_times: tuple[float, ...] = ()  # mass changes, motor failures, schedule legs after the first
     payload_grounded_fraction: float = 0.0  # share of control steps with payload-floor contact
+    control_dt: float = 0.01  # s, the env's control period: event windows are in control steps
+
+    @property
+    def steps(self) -> np.ndarray:
+        """(T,) control steps taken at each sample: its time over ``control_dt``, rounded
+        (exact: MuJoCo's accumulated time drifts by far less than a step)."""
+        return np.rint(self.time / self.control_dt).astype(np.int64)
 
     @property
     def target_speed(self) -> float:
@@ -223,21 +230,23 @@ def _clean_time(t: float) -> float:
 
 def settling_time(traj: Trajectory, start_s: float, end_s: float,
                   direction_tolerance_deg: float = RECOVERY_DIRECTION_TOLERANCE_DEG) -> float | None:
-    """Time after ``start_s`` from which speed and direction stay in tolerance until ``end_s``."""
-    # The env's own rule for when an event is due: the sample that ends at 2.4999999999999
-    # already runs under the leg that starts at 2.5 s.
-    window = (traj.time >= start_s - EVENT_TIME_TOLERANCE_S) & (traj.time < end_s - EVENT_TIME_TOLERANCE_S)
+    """Time after ``start_s``'s step from which speed and direction stay in tolerance until ``end_s``'s."""
+    # The env's own rule for when an event is due (config.event_step), in step counts: the
+    # sample whose accumulated time is 2.4999999999999 already runs under the leg at 2.5 s.
+    steps = traj.steps
+    start, end = event_step(start_s, traj.control_dt), event_step(end_s, traj.control_dt)
+    window = (steps >= start) & (steps < end)
     if not window.any():
         return None
-    t = traj.time[window]
+    after = steps[window] - start  # control steps since the event's
     bad = out_of_band(traj.payload_velocity[window], traj.target_speeds[window],
                       traj.target_headings[window], direction_tolerance_deg)
     if not bad.any():
         return 0.0
     last_bad = int(np.flatnonzero(bad)[-1])
-    if last_bad + 1 >= len(t):
+    if last_bad + 1 >= len(after):
         return None
-    return _clean_time(t[last_bad + 1] - start_s)
+    return _clean_time(after[last_bad + 1] * traj.control_dt)
 
 
 def recovery_time(traj: Trajectory) -> float | None:
