@@ -19,6 +19,7 @@ from typing import Any
 from transport_env.defaults import payload_defaults, replace_changes
 from transport_env.errors import (
     ConfigError,
+    check_above,
     check_body,
     check_bool,
     check_choice,
@@ -42,10 +43,23 @@ PAYLOAD_SHAPES = ("disk", "rectangle", "polygon")
 LAYOUTS = ("even", "random", "explicit")
 MAX_TARGET_SPEED = 0.5
 """m/s. Above this the wheel motors (torque limit against axle friction) cannot follow."""
+_TARGET_SPEED = valid(check_above, 0.0, MAX_TARGET_SPEED)
+"""v_des in (0, MAX_TARGET_SPEED]: the metrics' relative speed error and tolerance band are
+relative to v_des, and a payload at rest has no direction to score (no scenario stops)."""
 MAX_TIME_S = 1e5
 EVENT_TIME_TOLERANCE_S = 1e-9
-"""s. An event at t (a leg, a motor failure, a mass change) is due from t minus this:
-MuJoCo accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999."""
+"""s. A time due from t is due from t minus this (the adaptive controller's adapt_until_s):
+MuJoCo accumulates time step by step, so the step that reaches 2.5 s ends at 2.4999999999999.
+Events do not use it: they compare step counts (``event_step``), since the accumulated time
+drifts further than this (-3.3e-8 s at 2,000 s with 2 ms steps)."""
+
+
+def event_step(time_s: float, control_dt: float) -> int:
+    """The control step at which an event at ``time_s`` (a motor failure, a mass change, a
+    schedule leg) fires: ``round(time_s / control_dt)``. A failure or mass change applies to
+    the step taken after that many steps; a leg is the target from the observation after
+    that many steps on. Step counts, not MuJoCo's accumulated ``data.time``, which drifts."""
+    return round(time_s / control_dt)
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)
@@ -72,12 +86,12 @@ class Segment:
 
     Attributes:
         start_s: time the leg begins, s; the first leg begins at 0.
-        target_speed: v_des during the leg, m/s.
+        target_speed: v_des during the leg, m/s, in (0, 0.5].
         target_heading_deg: gamma during the leg, deg.
     """
 
     start_s: float = field(metadata=_TIME)
-    target_speed: float = field(metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
+    target_speed: float = field(metadata=_TARGET_SPEED)
     target_heading_deg: float = field(metadata=_FINITE)
 
 
@@ -156,8 +170,9 @@ class TransportConfig:
             vertex list [[x, y], ...] about its own origin; m. None: a disk, ``defaults``.
         payload_mass: kg, at most ``payload_capacity``. None: ``defaults``.
         payload_inertia: payload yaw moment of inertia about its centre of mass, kg m^2.
-        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m.
-        target_speed: desired payload speed v_des, m/s, in [0, 0.5].
+        payload_com_offset: [x, y] of the centre of mass from the shape's origin, m; strictly
+            inside the outline.
+        target_speed: desired payload speed v_des, m/s, in (0, 0.5].
         target_heading_deg: desired direction of transport, world frame, deg.
         layout: "even", "random" (seeded by ``reset(seed=...)``) or "explicit".
         placements: per-robot ``Placement``s; for, and only for, ``layout="explicit"``.
@@ -184,7 +199,7 @@ class TransportConfig:
     payload_mass: float | None = None
     payload_inertia: float = field(default=0.33, metadata=valid(check_body, 1e-9))
     payload_com_offset: tuple[float, float] = (0.0, 0.0)
-    target_speed: float = field(default=0.2, metadata=valid(check_range, 0.0, MAX_TARGET_SPEED))
+    target_speed: float = field(default=0.2, metadata=_TARGET_SPEED)
     target_heading_deg: float = field(default=30.0, metadata=_FINITE)
     layout: str = field(default="random", metadata=valid(check_choice, LAYOUTS))
     placements: tuple[Placement, ...] | None = None
@@ -209,6 +224,7 @@ class TransportConfig:
         object.__setattr__(self, "payload_size", payload_outline(self.payload_shape, size))
         object.__setattr__(self, "payload_mass", mass)
         check_body("payload_mass", self.payload_mass, 1e-6)
+        self._check_com_offset()
         factor = max(1.0, self.mass_change.factor) if self.mass_change else 1.0  # to the heaviest mass
         if self.payload_mass * factor > self.payload_capacity + 1e-12:
             name = "payload_mass" if factor == 1.0 else f"payload_mass x mass_change.factor {factor:g}"
@@ -220,6 +236,29 @@ class TransportConfig:
         check_multiple("control_dt", self.control_dt, "physics_dt", self.physics_dt)
         check_range("duration_s", self.duration_s, self.control_dt, MAX_TIME_S)
         self._check_events()
+
+    def _check_com_offset(self) -> None:
+        """The centre of mass strictly inside the outline: a plate's CoM lies within it (and a
+        CoM past the rim failed only at reset, in the layout's tipping check, unnamed)."""
+        cx, cy = self.payload_com_offset
+        got = f"got ({cx:g}, {cy:g})"
+        if self.payload_shape == "disk":
+            radius = self.payload_size
+            if math.hypot(cx, cy) >= radius:
+                raise ConfigError(f"payload_com_offset must lie inside the payload, less than its radius "
+                                  f"{radius:g} m from its centre, {got} ({math.hypot(cx, cy):.3g} m)")
+        elif self.payload_shape == "rectangle":
+            half_length, half_width = 0.5 * self.payload_size[0], 0.5 * self.payload_size[1]
+            if abs(cx) >= half_length or abs(cy) >= half_width:
+                raise ConfigError(f"payload_com_offset must lie inside the payload, |x| < {half_length:g} m "
+                                  f"and |y| < {half_width:g} m (half its length and width), {got}")
+        else:
+            vertices = self.payload_size  # counter-clockwise (convex_ccw): inside is left of each edge
+            for (ax, ay), (bx, by) in zip(vertices, vertices[1:] + vertices[:1], strict=True):
+                if (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) <= 0.0:
+                    raise ConfigError(f"payload_com_offset must lie inside the payload's convex polygon "
+                                      f"(payload_size), {got}: beyond its edge from ({ax:g}, {ay:g}) to "
+                                      f"({bx:g}, {by:g})")
 
     def _check_events(self) -> None:
         legs = self.schedule
@@ -252,12 +291,20 @@ class TransportConfig:
         """A config whose target follows ``legs`` (Segments or dicts)."""
         return cls(**schedule_fields(legs), **fields)
 
+    def event_step(self, time_s: float) -> int:
+        """The control step of an event at ``time_s`` (module ``event_step``)."""
+        return event_step(time_s, self.control_dt)
+
     def target_at(self, time_s: float) -> tuple[float, float]:
-        """(v_des m/s, gamma rad) in force at ``time_s``."""
+        """(v_des m/s, gamma rad) in force at ``time_s``: at its control step."""
+        return self.target_at_step(self.event_step(time_s))
+
+    def target_at_step(self, step: int) -> tuple[float, float]:
+        """(v_des m/s, gamma rad) in force after ``step`` control steps."""
         if self.schedule is None:
             return self.target_speed, self.target_heading
-        due = time_s + EVENT_TIME_TOLERANCE_S
-        leg = next((leg for leg in reversed(self.schedule) if leg.start_s <= due), self.schedule[0])
+        leg = next((leg for leg in reversed(self.schedule) if self.event_step(leg.start_s) <= step),
+                   self.schedule[0])
         return leg.target_speed, math.radians(leg.target_heading_deg)
 
     def _check_placements(self) -> None:
