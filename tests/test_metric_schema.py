@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def _metrics(seed: int, converged: bool, recovery=None) -> EpisodeMetrics:
     return EpisodeMetrics(seed=seed, converged=converged, convergence_time_s=2.5 if converged else None,
                           speed_error_rel=0.01 * (seed + 1), heading_error_deg=0.5, yaw_rate_rms=0.001,
-                          lateral_drift_m=0.02, max_grasp_force_N=4.0, mean_grasp_force_N=1.0, effort=0.2,
+                          lateral_drift_m=0.02, max_grasp_force_N=4.0, mean_grasp_force_N=1.0,
+                          max_grasp_force_xy_N=2.0, mean_grasp_force_xy_N=0.3, internal_force_N=0.5,
+                          max_internal_force_N=3.0, effort=0.2,
                           max_abs_arm_deg=40.0, failure=None if converged else "not_converged",
                           recovery_time_s=recovery, in_band_fraction=1.0, arm_at_stop_fraction=0.0)
 

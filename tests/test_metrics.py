@@ -12,6 +12,7 @@ from transport_env.benchmark.metrics import (
     Trajectory,
     convergence_time,
     episode_metrics,
+    internal_force,
     recovery_time,
 )
 
@@ -131,6 +132,85 @@ class _Constant:
 
     def act(self, observations):
         return {a: np.full(3, self.value) for a in observations}
+
+
+WEIGHT_SHARE_N = 1.2  # a vertical grasp force of the size each arm holds on `paper`
+
+
+def _forces(*xy):
+    """One sample of grasp forces (1, N, 3): the given horizontal parts, each arm holding
+    ``WEIGHT_SHARE_N`` vertically."""
+    return np.array([[[x, y, WEIGHT_SHARE_N] for x, y in xy]])
+
+
+def test_internal_force_is_the_horizontal_force_that_cancels():
+    # Equal and opposite: 2|F| internal, no net force.
+    assert internal_force(_forces((3.0, 4.0), (-3.0, -4.0))) == pytest.approx([10.0], abs=1e-12)
+    # All parallel: nothing cancels, whatever the magnitudes.
+    assert internal_force(_forces((1.0, 2.0), (2.0, 4.0), (0.5, 1.0))) == pytest.approx([0.0], abs=1e-12)
+    # At right angles: |F_0| + |F_1| - |F_0 + F_1|.
+    assert internal_force(_forces((1.0, 0.0), (0.0, 1.0))) == pytest.approx([2.0 - math.sqrt(2.0)], abs=1e-12)
+    # The vertical parts (the weight each arm holds) never count.
+    assert internal_force(np.array([[[0.0, 0.0, 5.0], [0.0, 0.0, -2.0]]])) == pytest.approx([0.0], abs=1e-12)
+
+
+def test_grasp_force_metrics_split_horizontal_from_vertical_and_use_the_steady_window():
+    """Two robots squeeze at 4 N before the steady window (one 10 N spike); in the window
+    they squeeze with 0.5 N for its first half and push side by side for the second."""
+    n = 1000
+    xy = np.zeros((n, 2, 2))
+    xy[:750, 0], xy[:750, 1] = (4.0, 0.0), (-4.0, 0.0)
+    xy[100, 0], xy[100, 1] = (6.0, 8.0), (-6.0, -8.0)  # the spike: |F_xy| = 10 N each
+    xy[750:875, 0], xy[750:875, 1] = (0.3, 0.4), (-0.3, -0.4)
+    xy[875:, 0] = xy[875:, 1] = (0.3, 0.4)
+    forces = np.concatenate([xy, np.full((n, 2, 1), WEIGHT_SHARE_N)], axis=-1)
+    traj = dataclasses.replace(_traj(np.full(n, 0.2), np.full(n, 30.0)), grasp_forces=forces)
+    m = episode_metrics(traj, seed=0)
+    assert m.max_grasp_force_xy_N == pytest.approx(10.0, abs=1e-12)
+    assert m.mean_grasp_force_xy_N == pytest.approx(0.5, abs=1e-12)  # both robots, the window only
+    assert m.max_internal_force_N == pytest.approx(20.0, abs=1e-12)  # 2 x 10 N at the spike
+    assert m.internal_force_N == pytest.approx(0.5 * 1.0 + 0.5 * 0.0, abs=1e-12)
+    # The 3D magnitudes keep the vertical part, over the whole episode.
+    assert m.max_grasp_force_N == pytest.approx(math.hypot(10.0, WEIGHT_SHARE_N), abs=1e-12)
+    horizontal = np.linalg.norm(xy, axis=-1)
+    assert m.mean_grasp_force_N == pytest.approx(np.mean(np.hypot(horizontal, WEIGHT_SHARE_N)), abs=1e-12)
+
+
+GRASP_FORCE_FIELDS = ("max_grasp_force_N", "mean_grasp_force_N", "max_grasp_force_xy_N",
+                      "mean_grasp_force_xy_N", "internal_force_N", "max_internal_force_N")
+
+
+def test_the_harness_records_the_grasp_forces_of_every_control_step():
+    """What ``run_episode`` records is, step for step, what the env reports after each
+    step (the episode is deterministic, so a second run by hand gives the same forces)."""
+    from transport_env.benchmark.evaluation import run_episode
+    from transport_env.config import TransportConfig
+    from transport_env.env import TransportEnv
+
+    config = TransportConfig(n_robots=3, duration_s=0.2)
+    result = run_episode(lambda env: _Constant(0.3, env), config, 4)
+    env = TransportEnv(config)
+    env.reset(seed=4)
+    by_hand = []
+    while env.agents:
+        env.step({a: np.full(3, 0.3) for a in env.agents})
+        by_hand.append(env.global_state().grasp_forces)
+    env.close()
+    assert len(by_hand) == round(config.duration_s / config.control_dt)
+    by_hand = np.stack(by_hand)
+    np.testing.assert_array_equal(result.trajectory.grasp_forces, by_hand)
+    assert result.metrics.max_grasp_force_xy_N == float(np.linalg.norm(by_hand[..., :2], axis=-1).max())
+
+
+def test_without_a_grasp_every_grasp_force_metric_is_zero_and_no_metric_is_nan():
+    from transport_env.benchmark.evaluation import run_episode
+    from transport_env.config import TransportConfig
+
+    config = TransportConfig(n_robots=2, duration_s=0.1, grasp_enabled=False)
+    m = run_episode(lambda env: _Constant(0.5, env), config, 0).metrics
+    assert all(getattr(m, name) == 0.0 for name in GRASP_FORCE_FIELDS)
+    floats = [v for v in m.as_dict().values() if isinstance(v, float)]
+    assert floats and all(math.isfinite(v) for v in floats)
 
 
 def test_effort_counts_actions_as_the_env_applies_them():

@@ -4,8 +4,9 @@ Definitions (``v`` is the payload CoM velocity, the target direction is the one 
     converged / convergence_time_s: the earliest time from which, to the episode's
         end, |v| stays within ``SPEED_TOLERANCE`` of v_des and the direction of v
         within ``DIRECTION_TOLERANCE_DEG`` of the target direction.
-    speed_error_rel: mean of | |v| - v_des | / v_des over the last ``STEADY_FRACTION``
-        of the episode.
+    steady window: the last ``STEADY_FRACTION`` of the episode's samples
+        (``steady_window``), the window of every steady-state metric below.
+    speed_error_rel: mean of | |v| - v_des | / v_des over the steady window.
     heading_error_deg: mean |angle(v) - target direction| over the same window.
     in_band_fraction: the share of that window in which both tolerances hold. Separates
         a payload that settled (1.0) from one that hovers at the tolerances and counts
@@ -13,8 +14,27 @@ Definitions (``v`` is the payload CoM velocity, the target direction is the one 
     yaw_rate_rms: RMS payload yaw rate over the same window, rad/s.
     lateral_drift_m: distance of the payload CoM from the desired line (through its
         start point, along the final target direction) at the episode's end.
-    max_grasp_force_N / mean_grasp_force_N: largest and mean grasp-force magnitude
-        over robots and time.
+    Grasp forces: ``F_i`` is the force grasp i applies to the payload (world frame, N),
+        sampled once per control step, after it (``GlobalState.grasp_forces``);
+        ``F_xy,i`` is its horizontal part. The vertical parts hold the payload up: at
+        rest they add up to its weight m g, which no policy changes, so the horizontal
+        part is what shows what a policy controls. ``sum_i F_xy,i`` is the net horizontal
+        force on the payload, m times its horizontal acceleration (nothing else pushes
+        it sideways while it is carried).
+    max_grasp_force_N / mean_grasp_force_N: largest and mean 3D magnitude |F_i| over
+        robots and the whole episode. Dominated by the weight each arm holds (about
+        m g / N once the payload is carried evenly); kept apart, as the 3D total.
+    max_grasp_force_xy_N: the largest horizontal magnitude |F_xy,i| over robots and the
+        whole episode.
+    mean_grasp_force_xy_N: the mean of |F_xy,i| over robots and the steady window.
+    internal_force_N: the mean over the steady window of the team's internal
+        (squeezing) force sum_i |F_xy,i| - |sum_i F_xy,i|: the horizontal force the
+        grasps spend against each other rather than on moving the payload. 0 when every
+        horizontal force points the same way; two robots pulling apart (or squeezing)
+        with +F and -F give 2|F| and no net force. At constant velocity the net force is
+        0, and the internal force is all of sum_i |F_xy,i|.
+    max_internal_force_N: the largest internal force over the whole episode.
+    With ``grasp_enabled=false`` there is no grasp and every grasp-force metric is 0.
     effort: mean over time and robots of the squared normalised action as the env
         applies it (clipped to [-1, 1]), summed over the three motors (0 = idle, 3 = every
         motor at full torque all the time). A failed robot's commands count, though its
@@ -158,24 +178,36 @@ class EpisodeMetrics:
         label="payload yaw-rate RMS", unit="rad/s", fmt="{:.5f}", column=5, short="yaw-rate RMS",
         column_fmt="{:.4f}", plot_log=True, mean_in_summary=True)
     lateral_drift_m: float = metric(label="lateral drift", unit="m", fmt="{:.4f}", mean_in_summary=True)
-    max_grasp_force_N: float = metric(
-        label="peak grasp force", unit="N", fmt="{:.2f}", column=6, short="peak grasp force",
+    # The 3D magnitudes stay in the CSV under their names; the tables and plots show the
+    # horizontal ones, since the weight each arm holds dominates the 3D ones.
+    max_grasp_force_N: float = metric(label="peak grasp force |F| (3D)", unit="N", fmt="{:.2f}")
+    mean_grasp_force_N: float = metric(label="mean grasp force |F| (3D)", unit="N", fmt="{:.2f}")
+    max_grasp_force_xy_N: float = metric(
+        label="peak horizontal grasp force |F_xy|", unit="N", fmt="{:.2f}", column=6,
+        short="peak horiz. grasp force", column_fmt="{:.2f}", plot_log=False)
+    mean_grasp_force_xy_N: float = metric(
+        label="horizontal grasp force |F_xy| (last 25%)", unit="N", fmt="{:.3f}", column=7,
+        short="horiz. grasp force", column_fmt="{:.3f}", plot_log=False)
+    internal_force_N: float = metric(
+        label="internal force (last 25%)", unit="N", fmt="{:.3f}", column=8, short="internal force",
+        column_fmt="{:.3f}", plot_log=False)
+    max_internal_force_N: float = metric(
+        label="peak internal force", unit="N", fmt="{:.2f}", column=9, short="peak internal force",
         column_fmt="{:.2f}", plot_log=False)
-    mean_grasp_force_N: float = metric(label="mean grasp force", unit="N", fmt="{:.2f}")
     effort: float = metric(
-        label="effort", fmt="{:.4f}", column=7, short="effort", column_fmt="{:.3f}", plot_log=False,
+        label="effort", fmt="{:.4f}", column=10, short="effort", column_fmt="{:.3f}", plot_log=False,
         mean_in_summary=True)
     max_abs_arm_deg: float = metric(label="max |arm angle|", unit="deg", fmt="{:.1f}")
     failure: str | None = metric(label="failure")
     recovery_time_s: float | None = metric(
-        None, label="recovery time", unit="s", fmt="{:.2f}", column=9, short="recovery", column_fmt="{:.1f}",
+        None, label="recovery time", unit="s", fmt="{:.2f}", column=12, short="recovery", column_fmt="{:.1f}",
         count_column="recovered")
     in_band_fraction: float = metric(
         math.nan, label="in band (last 25%)", fmt="{:.1%}", column=2, short="in band", column_fmt="{:.0%}",
         mean_in_summary=True)
     arm_at_stop_fraction: float = metric(math.nan, label="arms on their stops (last 25%)", fmt="{:.1%}")
     payload_grounded_fraction: float = metric(
-        0.0, label="payload on the floor", fmt="{:.1%}", column=8, column_fmt="{:.1%}",
+        0.0, label="payload on the floor", fmt="{:.1%}", column=11, column_fmt="{:.1%}",
         short="grounded (episodes, mean share of steps)", column_stat="nonzero_mean",
         mean_in_summary=True)
 
@@ -249,17 +281,49 @@ def recovery_time(traj: Trajectory) -> float | None:
     return None if any(t is None for t in times) else max(times)
 
 
+def steady_window(n_samples: int) -> slice:
+    """The samples of the steady window: the last ``STEADY_FRACTION`` of ``n_samples``."""
+    return slice(int(n_samples * (1.0 - STEADY_FRACTION)), None)
+
+
+def horizontal_grasp_forces(grasp_forces: np.ndarray) -> np.ndarray:
+    """|F_xy,i| of each grasp, N: (..., N) from forces (..., N, 3)."""
+    return np.linalg.norm(grasp_forces[..., :2], axis=-1)
+
+
+def internal_force(grasp_forces: np.ndarray) -> np.ndarray:
+    """The team's internal force sum_i |F_xy,i| - |sum_i F_xy,i|, N: (...) from forces (..., N, 3)."""
+    total = horizontal_grasp_forces(grasp_forces).sum(axis=-1)
+    net = np.linalg.norm(grasp_forces[..., :2].sum(axis=-2), axis=-1)
+    # >= 0 by the triangle inequality; rounding leaves about -1e-16 where the forces are parallel.
+    return np.maximum(total - net, 0.0)
+
+
+def grasp_force_metrics(grasp_forces: np.ndarray, steady: slice) -> dict[str, float]:
+    """The grasp-force fields of ``EpisodeMetrics`` from forces (T, N, 3) and the steady window."""
+    magnitude = np.linalg.norm(grasp_forces, axis=-1)
+    horizontal = horizontal_grasp_forces(grasp_forces)
+    internal = internal_force(grasp_forces)
+    return {
+        "max_grasp_force_N": float(magnitude.max()),
+        "mean_grasp_force_N": float(magnitude.mean()),
+        "max_grasp_force_xy_N": float(horizontal.max()),
+        "mean_grasp_force_xy_N": float(horizontal[steady].mean()),
+        "internal_force_N": float(internal[steady].mean()),
+        "max_internal_force_N": float(internal.max()),
+    }
+
+
 def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
     t_conv = convergence_time(traj)
     converged = t_conv is not None and traj.termination_reason is None
-    steady = slice(int(len(traj.time) * (1.0 - STEADY_FRACTION)), None)
+    steady = steady_window(len(traj.time))
     vel = traj.payload_velocity[steady]
     speed = np.linalg.norm(vel, axis=1)
     v_des = np.maximum(traj.target_speeds[steady], 1e-9)
     target_heading = traj.target_headings[steady]
     u = np.array([math.cos(traj.target_heading), math.sin(traj.target_heading)])
     offset = traj.payload_position[-1, :2] - traj.payload_position[0, :2]
-    force = np.linalg.norm(traj.grasp_forces, axis=-1)
     max_arm = float(np.degrees(np.abs(traj.arm_angles).max()))
     final_arm = float(np.degrees(np.abs(traj.arm_angles[-1]).max()))
     stop_deg = math.degrees(traj.arm_limit) - ARM_LIMIT_MARGIN_DEG
@@ -280,8 +344,7 @@ def episode_metrics(traj: Trajectory, seed: int) -> EpisodeMetrics:
         heading_error_deg=float(np.mean(np.abs(direction_error_deg(vel, target_heading)))),
         yaw_rate_rms=float(np.sqrt(np.mean(traj.payload_yaw_rate[steady] ** 2))),
         lateral_drift_m=float(abs(u[0] * offset[1] - u[1] * offset[0])),
-        max_grasp_force_N=float(force.max()),
-        mean_grasp_force_N=float(force.mean()),
+        **grasp_force_metrics(traj.grasp_forces, steady),
         effort=float(np.mean(np.sum(traj.actions**2, axis=-1))),
         max_abs_arm_deg=max_arm,
         failure=failure,
