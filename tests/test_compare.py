@@ -2,11 +2,14 @@
 
 import csv
 import json
+import math
 import re
 
+import numpy as np
 import pytest
 
 from transport_env.benchmark.compare import run_comparison
+from transport_env.benchmark.metrics import METRICS
 from transport_env.cli import main
 
 
@@ -37,8 +40,31 @@ def test_compare_writes_csv_summary_and_plots(tmp_path):
                                                         ("naive", "0"), ("naive", "1")]
     summary = (out / "summary.md").read_text()
     assert "| zero | 2 |" in summary and "transport compare --policies zero,naive" in summary
+    _check_grasp_force_columns(rows, summary)
     assert (out / "metrics.png").stat().st_size > 10_000
     assert (out / "trajectories.png").stat().st_size > 10_000
+
+
+FORCE_COLUMNS = {  # CSV column -> summary.md head; the 3D magnitudes are in the CSV only
+    "max_grasp_force_xy_N": "median peak horiz. grasp force [N]",
+    "mean_grasp_force_xy_N": "median horiz. grasp force [N]",
+    "internal_force_N": "median internal force [N]",
+    "max_internal_force_N": "median peak internal force [N]",
+}
+
+
+def _check_grasp_force_columns(rows, summary):
+    """Every force metric is a number in results.csv, and summary.md's cell for each
+    horizontal one is the median of its CSV column."""
+    for name in ("max_grasp_force_N", "mean_grasp_force_N", *FORCE_COLUMNS):
+        assert all(math.isfinite(float(r[name])) and float(r[name]) >= 0.0 for r in rows), name
+    lines = summary.splitlines()
+    heads = [h.strip() for h in next(x for x in lines if x.startswith("| policy | episodes |")).split("|")]
+    cells = [c.strip() for c in next(x for x in lines if x.startswith("| zero |")).split("|")]
+    for name, head in FORCE_COLUMNS.items():
+        median = np.median([float(r[name]) for r in rows if r["policy"] == "zero"])
+        assert cells[heads.index(head)] == METRICS[name].column_fmt.format(median), name
+    assert "median peak grasp force [N]" not in heads  # the 3D peak's former column
 
 
 def test_report_runs_every_suite_and_gathers_the_tables(tmp_path):
@@ -52,6 +78,11 @@ def test_report_runs_every_suite_and_gathers_the_tables(tmp_path):
     assert "| zero | 1 |" in report and "| zero | 2 |" in report  # a summary table per suite
     arm_stops = report.split("(`arm_at_stop_fraction`):")[1]
     assert re.search(r"^\| random-small \| \d+\.\d% \| \d+\.\d% \|$", arm_stops, flags=re.M)
+    internal = report.split("(`internal_force_N`):")[1].split("## ")[0]
+    short = list(csv.DictReader((out / "short" / "results.csv").open()))
+    cells = [f"{np.median([float(r['internal_force_N']) for r in short if r['policy'] == p]):.3f}"
+             for p in ("zero", "naive")]
+    assert f"| {scenario} | {cells[0]} | {cells[1]} |" in internal
     assert (out / "success.png").stat().st_size > 10_000
     assert len(list(csv.DictReader((out / "short" / "results.csv").open()))) == 4
     assert (out / "random-small" / "summary.md").exists()

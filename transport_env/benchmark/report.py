@@ -2,8 +2,9 @@
 
 The report is a list of (suite, episodes); each suite is a ``transport compare`` run
 (same seeds for every policy, the same files in ``OUT/<suite>/``), and ``OUT/report.md``
-gathers their tables under one heading per suite, after an overview table of success
-rates and ``OUT/success.png``, the same overview as a chart.
+gathers their tables under one heading per suite, after overview tables (success rates,
+arms on their stops, the steady internal grasp force) and ``OUT/success.png``, the success
+rates as a chart.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from transport_env.benchmark.compare import EpisodeRow, run_comparison, summary_table, write_report
+from transport_env.benchmark.metrics import METRICS
 from transport_env.benchmark.plots import plot_success
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.errors import ConfigError
@@ -103,10 +105,22 @@ def success_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> 
     return _suite_table(results, policies, lambda rows, p: "{}/{}".format(*converged(rows, p)))
 
 
+def median_table(results: dict[str, list[EpisodeRow]], policies: list[str], name: str) -> str:
+    """Median over episodes of the metric ``name``, per suite and policy, printed by its ``fmt``."""
+    fmt = METRICS[name].fmt
+    return _suite_table(results, policies, lambda rows, p: fmt.format(
+        np.median([getattr(r.metrics, name) for r in rows if r.policy == p])))
+
+
 def arm_stop_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
     """Median over episodes of ``arm_at_stop_fraction``, per suite and policy."""
-    return _suite_table(results, policies, lambda rows, p: (
-        f"{np.median([r.metrics.arm_at_stop_fraction for r in rows if r.policy == p]):.1%}"))
+    return median_table(results, policies, "arm_at_stop_fraction")
+
+
+def internal_force_table(results: dict[str, list[EpisodeRow]], policies: list[str]) -> str:
+    """Median over episodes of ``internal_force_N``, per suite and policy: the squeeze a
+    policy keeps up in the steady window, which the weight in the 3D forces hides."""
+    return median_table(results, policies, "internal_force_N")
 
 
 def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], out: Path,
@@ -120,6 +134,9 @@ def write_overview(results: dict[str, list[EpisodeRow]], policies: list[str], ou
     parts.append("Median share of the steady window (last 25%) that arms spend on their joint "
                  "stops (`arm_at_stop_fraction`):\n")
     parts.append(arm_stop_table(results, policies))
+    parts.append("Median internal (squeezing) grasp force over the steady window (last 25%), "
+                 "N (`internal_force_N`):\n")
+    parts.append(internal_force_table(results, policies))
     for suite, rows in results.items():
         parts.append(f"## {suite}\n\n{get_scenario(suite).description}\n")
         parts.append(summary_table(rows))
