@@ -7,7 +7,8 @@ import pytest
 
 import transport_env
 from transport_env import ConfigError, TransportConfig
-from transport_env.config import EVENT_TIME_TOLERANCE_S, MassChange, MotorFailure
+from transport_env.config import EVENT_TIME_TOLERANCE_S, MassChange, MotorFailure, event_step
+from transport_env.vector import TransportBatch
 
 
 def test_schedule_changes_the_observed_target():
@@ -83,12 +84,45 @@ def test_motor_failure_of_a_missing_robot_is_refused():
 DRIFT_PHYSICS_DT, DRIFT_CONTROL_DT, DRIFT_STEP = 0.003, 0.009, 42_712
 
 
+@pytest.mark.parametrize("drift_s", [-1e-8, 1e-8])
+def test_events_fire_by_step_count_whatever_the_accumulated_time(drift_s):
+    """The serial and the vector env: a motor failure and a schedule leg at 0.05 s (step
+    5) fire after 5 steps although data.time is made to read 1e-8 s off there, as the
+    accumulated time drifts in long episodes (the slow test below has the real drift)."""
+    legs = [{"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 0.0},
+            {"start_s": 0.05, "target_speed": 0.1, "target_heading_deg": 0.0}]
+    config = TransportConfig.with_schedule(legs, n_robots=2, grasp_enabled=False, duration_s=0.2,
+                                           motor_failures=[{"robot": 1, "time_s": 0.05}])
+    assert config.event_step(0.05) == 5
+    env = transport_env.TransportEnv(config)
+    env.reset(seed=0)
+    batch = TransportBatch(config, n_robots=2, num_envs=1, nthread=1)
+    batch.reset(seed=0)
+    full = {a: np.ones(3) for a in env.agents}
+    for _ in range(4):
+        env.step(full)
+        batch.step(np.ones((1, 2, 3)))
+    env.data.time += drift_s
+    batch._layouts[batch._layout_of[0]].fields["time"][0] += drift_s
+    env.step(full)
+    batch.step(np.ones((1, 2, 3)))
+    assert env.target_speed == batch.target_speed[0] == 0.1  # the leg, from the observation after step 5
+    assert np.all(env.data.ctrl[env.physics.actuators[1]] == 1.0)
+    env.step(full)  # the step taken after 5: robot 1 is limp
+    batch.step(np.ones((1, 2, 3)))
+    ctrl = batch._layouts[batch._layout_of[0]].fields["ctrl"][0]
+    for data_ctrl in (env.data.ctrl, ctrl):
+        assert np.all(data_ctrl[env.physics.actuators[1]] == 0.0)
+        assert np.all(data_ctrl[env.physics.actuators[0]] == 1.0)
+
+
+@pytest.mark.slow
 def test_events_fire_at_their_control_step_where_the_accumulated_time_has_drifted():
-    """A motor failure and a schedule leg at 384.408 s fire at control step
-    round(384.408 / 0.009) = 42,712, though data.time is short of 384.408 s by more than
-    the tolerance there: the time comparison fired both a step late."""
+    """A motor failure and a schedule leg at 384.408 s fire at control step 42,712,
+    though data.time is short of 384.408 s by more than the tolerance there: the time
+    comparison fired both a step late (17 s of stepping)."""
     at = DRIFT_STEP * DRIFT_CONTROL_DT
-    assert round(at / DRIFT_CONTROL_DT) == DRIFT_STEP  # config.event_step's rule
+    assert event_step(at, DRIFT_CONTROL_DT) == DRIFT_STEP
     legs = [{"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 0.0},
             {"start_s": at, "target_speed": 0.1, "target_heading_deg": 0.0}]
     config = TransportConfig.with_schedule(

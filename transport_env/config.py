@@ -54,12 +54,19 @@ Events do not use it: they compare step counts (``event_step``), since the accum
 drifts further than this (-3.3e-8 s at 2,000 s with 2 ms steps)."""
 
 
+EVENT_STEP_TOLERANCE = 1e-6
+"""Control steps. ``time_s / control_dt`` of an event on a step's boundary may come out a
+rounding error above the whole step (25 / 0.01 = 2500.0000000000005 in some cases)."""
+
+
 def event_step(time_s: float, control_dt: float) -> int:
     """The control step at which an event at ``time_s`` (a motor failure, a mass change, a
-    schedule leg) fires: ``round(time_s / control_dt)``. A failure or mass change applies to
-    the step taken after that many steps; a leg is the target from the observation after
-    that many steps on. Step counts, not MuJoCo's accumulated ``data.time``, which drifts."""
-    return round(time_s / control_dt)
+    schedule leg) fires: the first whose start time is at or after ``time_s``,
+    ``ceil(time_s / control_dt - EVENT_STEP_TOLERANCE)``, as in transport_v2. A failure or
+    mass change applies to the step taken after that many steps; a leg is the target from
+    the observation after that many steps on. Step counts, not MuJoCo's accumulated
+    ``data.time``, which drifts (-3.3e-8 s at 2,000 s with 2 ms steps)."""
+    return math.ceil(time_s / control_dt - EVENT_STEP_TOLERANCE)
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)
