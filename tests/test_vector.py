@@ -178,6 +178,10 @@ def test_mass_change_runs_on_the_batch_as_in_the_serial_env():
                 assert np.array_equal(batch.qpos[k], env.data.qpos)
                 assert np.array_equal(batch.grasp_forces[k], env.physics.grasp_forces())
     assert all(c.robot.wheel_rolling_resistance == 0.1 for c in batch.configs)
+    venv = TransportVectorEnv("mass-change", num_envs=2, nthread=1)  # the suite itself, by name
+    venv.reset(seed=0)
+    _, reward, _, _, _ = venv.step(np.zeros((venv.num_envs, 3)))
+    assert venv.num_envs == 16 and np.isfinite(reward).all()
 
 
 def test_free_robots_without_a_payload_run_on_the_batch():
