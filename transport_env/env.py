@@ -307,8 +307,12 @@ class TransportEnv(ParallelEnv):
       the last bit, and a wheel's load is now its vertical contact force (v2 also counted
       a wheel rubbing another robot as load). Every episode checked (``paper``, ``robust``,
       ``random-medium``, ``mass-change``) is bit-identical to v2. MuJoCo's own rolling
-      friction (``condim`` 6) was measured and not adopted (Rolling resistance, above). Renamed
-      ``transport_v3`` (BenchMARL: ``TransportTask.TRANSPORT_V3``).
+      friction (``condim`` 6) was measured and not adopted (Rolling resistance, above).
+      Events (motor failures, mass changes, schedule legs) fire by control-step count,
+      at the first step at or after their time, instead of comparing MuJoCo's
+      accumulated time, which drifts by -3.3e-8 s at 2,000 s. Refused now, by name:
+      ``target_speed`` (and a leg's) at or below 0, and a ``payload_com_offset`` outside
+      the payload. Renamed ``transport_v3`` (BenchMARL: ``TransportTask.TRANSPORT_V3``).
     * v2: two fixes found by the 10^6-step soak. An episode without rolling resistance
       (``robot.wheel_rolling_resistance`` 0, the default, and every scenario but
       ``mass-change``) whose wheels stay under 50 rad/s is bit-identical to v1. The
