@@ -3,7 +3,8 @@
     env_copies.py   env copies as fixed rows of agent slots; the worker process loop
                     (no torch, no SB3: what runs in the workers)
     vec_env.py      TransportVecEnv, the SB3 VecEnv over the copies (padding, seeding,
-                    workers); ScaledReward
+                    workers)
+    batched_vec_env.py  BatchedVecEnv, the SB3 VecEnv on mujoco.batch; ScaledReward
     memory.py       agent-side memory: integrals of a robot's own velocity error,
                     appended to its observation (used in training and in PPOPolicy)
     networks.py     the fixed observation scaling in front of the MLPs

@@ -25,11 +25,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.env_copies import ConfigSource, obs_dim
-from agents.memory import MemorySpec, VelocityErrorMemory, memory_space
+from agents.env_copies import ConfigSource
+from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, obs_dim
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 from transport_env.vector import TransportVectorEnv, assign_copies
 
@@ -202,3 +202,23 @@ class BatchedVecEnv(VecEnv):
         """Wall time inside the vector env's step/reset, and the TransportEnvs built (one
         per copy and config change)."""
         return {"physics_s": self.physics_s, "builds": float(sum(g.builds for g in self.venv.groups))}
+
+
+class ScaledReward(VecEnvWrapper):
+    """Multiplies the rewards PPO learns from by a constant; infos (episode returns) stay raw.
+
+    A transport step earns up to 2, so undiscounted-scale value targets reach
+    2 / (1 - gamma) = 200 at gamma 0.99; scaling by ~(1 - gamma) keeps them O(1), which
+    keeps the value loss from dominating the gradient-norm clip shared with the policy.
+    """
+
+    def __init__(self, venv: VecEnv, scale: float):
+        super().__init__(venv)
+        self.scale = float(scale)
+
+    def reset(self) -> VecEnvObs:
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * np.float32(self.scale), dones, infos

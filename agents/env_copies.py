@@ -28,12 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory, memory_space
+from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, obs_dim
 from transport_env.benchmark.scenarios import Scenario, get_scenario, random_config
 from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_above, check_positive
-from transport_env.observation import OBS_FIELDS
 from transport_env.task import REWARD_TERMS, info_reward_terms
 from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
 
@@ -41,16 +40,9 @@ RANDOM = "random"
 """``ConfigSource.scenario`` value for ``scenarios.random_config`` over ``n_range`` (the
 suites' payload randomisation with a chosen N range)."""
 
-OBS_DIM = len(OBS_FIELDS)
-
 TARGET_SPEED_STREAM = 7
 """Second entropy word of the target-speed draw's generator: a stream of its own, so that
 drawing the speed leaves every draw of the scenario itself unchanged."""
-
-
-def obs_dim(memory: MemorySpec | None) -> int:
-    """Width of a slot's observation: the env's fields, then the memory's if any."""
-    return OBS_DIM + (len(MEMORY_FIELDS) if memory is not None else 0)
 
 
 @functools.cache

@@ -39,7 +39,7 @@ import numpy as np
 from gymnasium import spaces
 
 from transport_env.errors import ConfigError, check_fields, check_positive
-from transport_env.observation import OBS_INDEX
+from transport_env.observation import OBS_FIELDS, OBS_INDEX
 
 MEMORY_FIELDS = ("along_error_integral", "lateral_error_integral")
 """Names of the fields appended after ``OBS_FIELDS``, in order."""
@@ -101,6 +101,11 @@ def recorded_memory(policy_kwargs: dict[str, Any]) -> MemorySpec | None:
     writes it into the features extractor's kwargs), or None for a memoryless model."""
     memory = policy_kwargs.get("features_extractor_kwargs", {}).get("memory")
     return None if memory is None else MemorySpec.from_dict(memory)
+
+
+def obs_dim(memory: MemorySpec | None) -> int:
+    """Width of a robot's observation: the env's fields, then the memory's if any."""
+    return len(OBS_FIELDS) + (len(MEMORY_FIELDS) if memory is not None else 0)
 
 
 def memory_space(space: spaces.Box, memory: MemorySpec | None) -> spaces.Box:

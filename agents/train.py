@@ -38,7 +38,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 
-from agents.batched_vec_env import BatchedVecEnv
+from agents.batched_vec_env import BatchedVecEnv, ScaledReward
 from agents.callbacks import (
     EpisodeStatsCallback,
     EvaluationCallback,
@@ -50,7 +50,7 @@ from agents.env_copies import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
 from agents.ppo_policy import check_model_zip
-from agents.vec_env import ScaledReward, TransportVecEnv
+from agents.vec_env import TransportVecEnv
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError, check_fields, check_int_range, check_range, coerce_fields
@@ -93,7 +93,7 @@ class TrainConfig:
         log_std_init: initial log std of the Gaussian policy; -0.5 (std 0.6) explores
             without saturating most actions at the +-1 clip from the first step.
         reward_scale: factor on the rewards PPO learns from; None means 1 - gamma, which
-            makes value targets O(1) (see ``vec_env.ScaledReward``).
+            makes value targets O(1) (see ``batched_vec_env.ScaledReward``).
         memory: append each robot's velocity-error integrals (``agents.memory``, default
             ``MemorySpec``) to its observation, giving the policy integral action.
         memory_time_constant_s: the integrals' leak time constant, s; None: no leak, a

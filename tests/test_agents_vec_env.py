@@ -7,8 +7,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from agents.batched_vec_env import ScaledReward  # noqa: E402
 from agents.env_copies import ConfigSource, episode_seed  # noqa: E402
-from agents.vec_env import ScaledReward, TransportVecEnv  # noqa: E402
+from agents.vec_env import TransportVecEnv  # noqa: E402
 from transport_env.task import REWARD_TERMS  # noqa: E402
 
 
