@@ -1,10 +1,8 @@
 """Learned agents for transport_v3 (PPO with one shared policy).
 
-    env_copies.py   env copies as fixed rows of agent slots; the worker process loop
-                    (no torch, no SB3: what runs in the workers)
-    vec_env.py      TransportVecEnv, the SB3 VecEnv over the copies (padding, seeding,
-                    workers)
-    batched_vec_env.py  BatchedVecEnv, the SB3 VecEnv on mujoco.batch; ScaledReward
+    config_source.py    ConfigSource: each training episode's TransportConfig from its seed
+    batched_vec_env.py  BatchedVecEnv, the SB3 VecEnv on mujoco.batch (one slot per
+                        robot, seeding, staggering, episode infos); ScaledReward
     memory.py       agent-side memory: integrals of a robot's own velocity error,
                     appended to its observation (used in training and in PPOPolicy)
     networks.py     the fixed observation scaling in front of the MLPs

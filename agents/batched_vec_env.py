@@ -1,21 +1,35 @@
-"""``BatchedVecEnv``: ``transport_env.vector`` as a stable-baselines3 ``VecEnv`` for one shared policy.
+"""``BatchedVecEnv``: ``transport_env.vector`` as a stable-baselines3 ``VecEnv`` for one shared
+policy, and ``ScaledReward``, the reward factor PPO learns through.
 
-Slots. Every robot of every copy is one slot, as in ``agents.vec_env``, but without
-padding: copies keep one N each (``transport_env.vector.assign_copies`` splits them over
-the N of ``ConfigSource.n_range`` in proportion to the scenario's draws), so
-``num_envs = sum_k N_k`` and every sample is a real robot. All copies step in one
-process on ``mujoco.batch`` threads; there are no workers and no pipes.
+Slots. Every robot of every env copy is one VecEnv slot; all slots share one policy
+(parameter sharing, as the robots are identical and observe only themselves). Copies
+keep one N each (``transport_env.vector.assign_copies`` splits them over the N of
+``ConfigSource.n_range`` in proportion to the scenario's draws), so
+``num_envs = sum_k N_k``, every sample is a real robot and nothing is padded. Each slot
+observes a ``Box(7,)`` (9 with ``memory``) and acts with ``Box(-1, 1, (3,))``. All
+copies step in one process on ``mujoco.batch`` threads; there are no workers and no pipes.
 
-Episode ends, staggering, rewards and infos follow ``agents.vec_env``: an ended slot's
-info has ``terminal_observation`` and ``TimeLimit.truncated``; the first slot of the
-copy carries ``episode`` {r, l, t}, ``episode_reward_terms``, ``n_robots``,
-``termination_reason`` and ``episode_seed``. The returned observation of an ended copy is
-its next episode's first (same-step autoreset, what SB3 expects).
+Episode ends. All robots of a copy end together. On that step each of its slots' info
+has ``terminal_observation`` (its last observation; the returned one is already the next
+episode's first, the same-step autoreset SB3 expects) and ``TimeLimit.truncated`` (True
+iff the time limit ended it and no termination did), so SB3 bootstraps time-limit ends
+with V(terminal observation). The copy's first slot alone also carries, once per
+episode, ``episode`` = {r: team return, l: length, t: wall s since start} (what SB3's
+``ep_rew_mean``/``ep_len_mean`` read; one entry per episode, not N, so episodes with
+more robots do not weigh more), ``episode_reward_terms`` (per-episode sums of the env's
+named reward terms, which add up to r), ``n_robots``, ``termination_reason`` and
+``episode_seed``.
 
-Seeding. ``seed(base)`` gives copy k the seed ``base + k`` from the next ``reset()``;
-its episodes are the scenario's episodes of its N in the order its seed stream draws
-them (``transport_env.vector``). The same base seed reproduces every episode of every
-copy; the episodes differ from ``agents.vec_env``'s, whose copies take every draw.
+Staggering. Copies that start together with a fixed episode length would all end, and
+reset to t = 0, on the same step, so every rollout batch would hold the same phase of
+the episode. With ``stagger=True`` (the default) the first episode of copy k after each
+seed is cut to (k + 1) / K of its duration: a time-limit end, bootstrapped like any
+other, after which the copies' episodes stay evenly spread in phase.
+
+Seeding. ``seed(base)`` (SB3 calls it with the model's seed) gives copy k the seed
+``base + k`` from the next ``reset()``; its episodes are the scenario's episodes of its
+N in the order its seed stream (``transport_env.vector.episode_seed``) draws them. The
+same base seed reproduces every episode of every copy bit for bit.
 """
 
 from __future__ import annotations
@@ -28,7 +42,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from agents.env_copies import ConfigSource
+from agents.config_source import ConfigSource
 from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, obs_dim
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 from transport_env.vector import TransportVectorEnv, assign_copies
@@ -144,7 +158,7 @@ class BatchedVecEnv(VecEnv):
 
     def _check_memory_dt(self) -> None:
         """The memory integrates at its spec's ``control_dt``: refuse an episode that steps
-        at another (as ``agents.env_copies`` does for every config)."""
+        at another."""
         if self.memory_spec is not None:
             for group in self.venv.groups:
                 for config in group.configs:

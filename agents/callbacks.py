@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.batched_vec_env import BatchedVecEnv
 from agents.ppo_policy import PPOPolicy
-from agents.vec_env import TransportVecEnv
 from transport_env.benchmark.evaluation import EpisodeResult, evaluate, summary
 from transport_env.config import TransportConfig
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
@@ -186,14 +186,13 @@ class ThroughputCallback(BaseCallback):
     """Splits wall time into rollout collection (env stepping vs the rest) and learning,
     logs ``time/*`` every rollout and leaves a ``summary()`` at the end.
 
-    Definitions: ``env_s`` is the trainer's wall time inside ``VecEnv.step`` (physics in
-    the workers plus pipes); ``physics_s`` the time inside ``TransportEnv.step/reset``
-    summed over copies (workers run in parallel, so it can exceed ``env_s``);
-    ``learn_s`` the time in ``PPO.train()``, i.e. between a rollout's end and the next
-    one's start; evaluation time is kept apart.
+    Definitions: ``env_s`` is the trainer's wall time inside ``VecEnv.step``; ``physics_s``
+    the time inside the vector env's step and reset; ``learn_s`` the time in
+    ``PPO.train()``, i.e. between a rollout's end and the next one's start; evaluation
+    time is kept apart.
     """
 
-    def __init__(self, venv: TransportVecEnv, timers: Timers):
+    def __init__(self, venv: BatchedVecEnv, timers: Timers):
         super().__init__()
         self.venv = venv
         self.timers = timers

@@ -44,12 +44,13 @@ import numpy as np
 from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-from agents.env_copies import ConfigSource, episode_seed
+from agents.config_source import ConfigSource
 from transport_env import task
 from transport_env.config import TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
 from transport_env.observation import OBS_FIELDS, observation_space
 from transport_env.task import REWARD_TERMS
+from transport_env.vector import episode_seed
 
 SOURCE_KEYS = ("scenario", "n_range", "duration_s", "reward", "target_speed_range")
 

@@ -60,14 +60,18 @@ from transport_env.benchmark.evaluation import evaluate, summary
 from transport_env.errors import ConfigError
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 
+DEFAULT_ENV_RUNNERS = 2
+"""Env runners when ``RLlibSettings.num_env_runners`` is None: the value of the removed
+``TrainConfig.workers`` field's default, which this count used to follow."""
+
 
 @dataclass(frozen=True)
 class RLlibSettings:
     """Where the RLlib run's work runs.
 
     Attributes:
-        num_env_runners: remote env-runner actors (0: sample in the driver). None: the
-            ``TrainConfig.workers`` count.
+        num_env_runners: remote env-runner actors (0: sample in the driver). None:
+            ``DEFAULT_ENV_RUNNERS``.
         envs_per_runner: sub-envs each runner steps (RLlib vectorisation). None:
             ``ceil(n_envs / max(num_env_runners, 1))``, so the run steps ``n_envs`` envs.
         num_learners: remote learner actors (0: learn in the driver).
@@ -81,7 +85,7 @@ class RLlibSettings:
     address: str | None = None
 
     def resolved(self, cfg: TrainConfig) -> RLlibSettings:
-        k = cfg.workers if self.num_env_runners is None else self.num_env_runners
+        k = DEFAULT_ENV_RUNNERS if self.num_env_runners is None else self.num_env_runners
         m = math.ceil(cfg.n_envs / max(k, 1)) if self.envs_per_runner is None else self.envs_per_runner
         for name, value, low in (("num_env_runners", k, 0), ("envs_per_runner", m, 1),
                                  ("num_learners", self.num_learners, 0)):

@@ -1,7 +1,7 @@
-"""``transport train``: PPO with one policy shared by every robot, on ``TransportVecEnv``.
+"""``transport train``: PPO with one policy shared by every robot, on ``BatchedVecEnv``.
 
 ``train(TrainConfig(...))`` seeds everything from ``TrainConfig.seed`` (python, numpy,
-torch, the action space, and every env copy: see ``agents.vec_env``), then runs SB3's
+torch, the action space, and every env copy: see ``agents.batched_vec_env``), then runs SB3's
 PPO with a progress bar and writes into ``out_dir``:
 
     train_config.json             the config of the run (one more file per resume)
@@ -12,8 +12,8 @@ PPO with a progress bar and writes into ``out_dir``:
     evaluations.jsonl             every evaluation, with per-episode metrics
     model.zip, summary.json       the final model; throughput and the last evaluation
 
-Timesteps are SB3's: one per VecEnv slot per step, padded slots included (see
-``agents.vec_env``); ``summary.json`` also counts real agent steps. ``train(cfg,
+Timesteps are SB3's: one per VecEnv slot per step, and every slot is a robot (see
+``agents.batched_vec_env``); ``summary.json`` also counts agent steps. ``train(cfg,
 resume=CHECKPOINT)`` continues a run: the networks, the optimiser state, the timestep
 count and the rollout shape (n_steps, batch_size, gamma, gae_lambda) come from the
 checkpoint; the step-size knobs in ``RESUME_OVERRIDES`` come from ``cfg``, so a later
@@ -46,14 +46,20 @@ from agents.callbacks import (
     ThroughputCallback,
     Timers,
 )
-from agents.env_copies import RANDOM, ConfigSource
+from agents.config_source import RANDOM, ConfigSource
 from agents.memory import MemorySpec, recorded_memory
 from agents.networks import ScaledObservation
 from agents.ppo_policy import check_model_zip
-from agents.vec_env import TransportVecEnv
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError, check_fields, check_int_range, check_range, coerce_fields
+
+REMOVED_FIELDS = {
+    "vec_env": "transport train always runs the batched adapter, agents.batched_vec_env",
+    "workers": "no worker processes step the copies; --engine rllib sets its env runners with "
+               "--num-env-runners",
+}
+"""``TrainConfig`` fields that are gone, and what replaced them (``from_dict`` names them)."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +69,7 @@ class TrainConfig:
     Attributes (environment):
         scenario: ``"random"`` (payload, heading and N in ``n_range`` drawn per episode,
             as the random suites do), or a scenario/suite name or JSON file.
-        n_range: (min N, max N); each copy has ``n_range[1]`` slots.
+        n_range: (min N, max N); each copy runs one N in it, one slot per robot.
         duration_s: training episode length, s (None: the scenario's own). Shorter than
             evaluation: the task is stationary, time-limit ends are bootstrapped, and
             shorter episodes mean more layouts, payloads and N per update.
@@ -77,15 +83,9 @@ class TrainConfig:
         target_speed_range: (low, high) m/s, each training episode's target speed drawn
             uniformly from it (None: the scenario's, 0.2 m/s for ``"random"``); see
             ``ConfigSource``.
-        n_envs: env copies.
-        vec_env: ``"batched"`` (default): every copy in this process on ``mujoco.batch``
-            (``agents.batched_vec_env``), ``sum_k N_k`` slots, no padding;
-            ``"process"``: ``agents.vec_env``, copies in ``workers`` processes,
-            ``n_envs * n_range[1]`` slots with padding.
-        workers: worker processes stepping the copies (``vec_env="process"`` only); 0
-            steps them in the trainer.
-        nthread: ``mujoco.batch`` threads (``vec_env="batched"``; None: the available
-            cores).
+        n_envs: env copies, every one in this process on ``mujoco.batch``
+            (``agents.batched_vec_env``): ``sum_k N_k`` slots, no padding.
+        nthread: ``mujoco.batch`` threads (None: the available cores).
     Attributes (PPO, passed to SB3 unchanged unless noted):
         learning_rate, n_steps (per slot per rollout), batch_size, n_epochs, gamma,
         gae_lambda, clip_range, ent_coef, vf_coef, max_grad_norm, target_kl.
@@ -104,9 +104,9 @@ class TrainConfig:
             run's (a memoryless model starting a run with memory): the new inputs' first-
             layer weights start at zero, so the new model starts as the old one's policy.
     Attributes (run):
-        total_timesteps: SB3 timesteps (slot steps) from the run's start.
+        total_timesteps: SB3 timesteps (slot steps, i.e. agent steps) from the run's start.
         seed: the one seed of the run.
-        torch_threads: threads for torch; 1 leaves the other core to the workers.
+        torch_threads: threads for torch; 1 leaves the other cores to ``mujoco.batch``.
         eval_freq: timesteps between evaluations.
         eval_scenario, eval_episodes, eval_seed: evaluation on seeds eval_seed,
             eval_seed + 1, ... of that scenario (the same episodes every time).
@@ -123,8 +123,6 @@ class TrainConfig:
     reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
     target_speed_range: tuple[float, float] | None = None
     n_envs: int = 16
-    vec_env: str = "batched"
-    workers: int = 2
     nthread: int | None = None
     learning_rate: float = 3e-4
     n_steps: int = 128
@@ -179,16 +177,8 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if self.vec_env not in VEC_ENVS:
-            raise ConfigError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.nthread is not None and (not isinstance(self.nthread, int) or self.nthread < 1):
             raise ConfigError(f"nthread must be a positive integer or null, got {self.nthread!r}")
-        if self.vec_env == "process" and not 0 <= self.workers <= self.n_envs:  # process-only
-            raise ConfigError(f"workers must be in [0, n_envs={self.n_envs}], got {self.workers}")
-        rollout = self.n_steps * self.n_envs * self.n_range[1]
-        if self.vec_env == "process" and rollout % self.batch_size:
-            raise ConfigError(f"batch_size={self.batch_size} must divide the rollout size n_steps * "
-                              f"n_envs * n_range[1] = {rollout}, or the last minibatch is ragged")
         if not 0.0 < self.gamma < 1.0 or not 0.0 < self.gae_lambda <= 1.0:
             raise ConfigError(f"need 0 < gamma < 1 and 0 < gae_lambda <= 1, got {self.gamma}, "
                               f"{self.gae_lambda}")
@@ -234,14 +224,11 @@ class TrainConfig:
         return episodes
 
     def smoke(self) -> TrainConfig:
-        """A run of a few hundred timesteps through every part (the vector env or the
-        workers, evaluation with the reference, checkpoints, TensorBoard); keeps
-        ``out_dir``, ``seed`` and ``vec_env``."""
-        # The batched adapter has no padding: N = 3 on 2 copies gives the 6 slots, and so
-        # the rollout shape, of the process adapter's N in 2-3 on 2 copies of 3 slots.
-        n_range = (3, 3) if self.vec_env == "batched" else (2, 3)
+        """A run of a few hundred timesteps through every part (the vector env,
+        evaluation with the reference, checkpoints, TensorBoard); keeps ``out_dir`` and
+        ``seed``. N = 3 on 2 copies: 6 slots."""
         return self.replace(
-            scenario=RANDOM, n_range=n_range, duration_s=0.5, n_envs=2, workers=min(self.workers, 2),
+            scenario=RANDOM, n_range=(3, 3), duration_s=0.5, n_envs=2,
             n_steps=32, batch_size=64, n_epochs=2, total_timesteps=384, eval_freq=192,
             eval_scenario="random-small", eval_episodes=1, eval_duration_s=0.3, checkpoint_freq=192,
         )
@@ -255,6 +242,10 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        removed = [key for key in REMOVED_FIELDS if key in data]
+        if removed:  # a config saved before they went: say why, not just "unknown"
+            raise ConfigError(f"TrainConfig key(s) {removed} were removed with the process adapter "
+                              f"({'; '.join(REMOVED_FIELDS[k] for k in removed)}); delete them")
         check_fields("TrainConfig", data, cls)
         return cls(**data)
 
@@ -287,18 +278,12 @@ def derived_seed(seed: int, timesteps: int) -> int:
     return int(np.random.SeedSequence([seed, timesteps]).generate_state(1)[0])
 
 
-VEC_ENVS = ("batched", "process")
-
-
-def make_vec_env(cfg: TrainConfig, seed: int) -> TransportVecEnv | BatchedVecEnv:
-    if cfg.vec_env == "batched":
-        venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread)
-        if (cfg.n_steps * venv.num_envs) % cfg.batch_size:
-            print(f"note: batch_size={cfg.batch_size} does not divide the rollout of n_steps * slots = "
-                  f"{cfg.n_steps} * {venv.num_envs}; the last minibatch of each epoch is smaller")
-        return venv
-    return TransportVecEnv(cfg.source(), cfg.n_envs, seed=seed, n_workers=cfg.workers,
-                           memory=cfg.memory_spec)
+def make_vec_env(cfg: TrainConfig, seed: int) -> BatchedVecEnv:
+    venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread)
+    if (cfg.n_steps * venv.num_envs) % cfg.batch_size:
+        print(f"note: batch_size={cfg.batch_size} does not divide the rollout of n_steps * slots = "
+              f"{cfg.n_steps} * {venv.num_envs}; the last minibatch of each epoch is smaller")
+    return venv
 
 
 def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
@@ -448,14 +433,11 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
             evaluation,
             *([ProgressCallback()] if cfg.progress_bar else []),  # SB3's own bar counts past its total
         ])
-        if cfg.vec_env == "batched":
-            vector = venv.venv
-            groups = len(vector.groups)
-            threads = (f"{groups} groups of one N on a pool of {vector.nthread} threads" if vector.pooled
-                       else f"{groups} group(s) of one N, {vector.nthread} threads per batch")
-            where = f"on mujoco.batch ({threads}), copies per N {vector.copies}"
-        else:
-            where = f"in {cfg.workers or 'no'} worker process(es)"
+        vector = venv.venv
+        groups = len(vector.groups)
+        threads = (f"{groups} groups of one N on a pool of {vector.nthread} threads" if vector.pooled
+                   else f"{groups} group(s) of one N, {vector.nthread} threads per batch")
+        where = f"on mujoco.batch ({threads}), copies per N {vector.copies}"
         print(f"transport train: {cfg.n_envs} env copies, {venv.num_envs} slots, {where}, scenario "
               f"{cfg.scenario!r}, N in {cfg.n_range}, {remaining} timesteps to go, out {out}")
         model.learn(remaining, callback=callbacks, tb_log_name="ppo", reset_num_timesteps=resume is None)
@@ -475,8 +457,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> TrainResult:
 def _print_throughput(s: dict[str, float]) -> None:
     print(f"throughput: {s['agent_steps_per_s']:.0f} agent-steps/s ({s['slot_steps_per_s']:.0f} "
           f"slot-steps/s; padding {s['padding_fraction']:.0%} of slots), excluding evaluation")
-    print(f"time: env stepping {s['env_s']:.1f} s (inside the envs' step and reset {s['physics_s']:.1f} s, "
-          f"summed over workers), policy inference/bookkeeping {s['inference_s']:.1f} s, learning "
+    print(f"time: env stepping {s['env_s']:.1f} s (inside the vector env's step and reset "
+          f"{s['physics_s']:.1f} s), policy inference/bookkeeping {s['inference_s']:.1f} s, learning "
           f"{s['learn_s']:.1f} s, evaluation {s['eval_s']:.1f} s; env/learn = "
           f"{s['env_over_learn']:.2f}")
 
@@ -493,8 +475,7 @@ def run_from_cli(args) -> int:
     """``transport train``: a TrainConfig from --config (or the defaults), the flags over it."""
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     overrides = {"out_dir": args.out, "total_timesteps": args.timesteps, "seed": args.seed,
-                 "scenario": args.scenario, "n_envs": args.envs, "workers": args.workers,
-                 "vec_env": getattr(args, "vec_env", None),
+                 "scenario": args.scenario, "n_envs": args.envs,
                  "n_range": _parse_range(args.robots) if args.robots else None}
     cfg = cfg.replace(**{k: v for k, v in overrides.items() if v is not None})
     if args.smoke:

@@ -26,12 +26,10 @@ from transport_env.vector import TransportBatch
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config", help="a TrainConfig JSON file (vec_env batched)")
+    parser.add_argument("config", help="a TrainConfig JSON file")
     parser.add_argument("--rollouts", type=int, default=3, help="rollouts of n_steps env steps each")
     args = parser.parse_args()
     cfg = TrainConfig.from_json(args.config)
-    if cfg.vec_env != "batched":
-        raise SystemExit(f"{args.config}: vec_env is {cfg.vec_env!r}; this split is of the batched adapter")
     env = make_vec_env(cfg, cfg.seed).venv
     steps = args.rollouts * cfg.n_steps
     if not env.pooled:

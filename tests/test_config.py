@@ -57,7 +57,7 @@ def test_a_target_speed_of_zero_or_less_is_refused_by_name(fields, match):
 
 
 def test_a_training_target_speed_range_from_zero_is_refused_by_name():
-    from agents.env_copies import ConfigSource
+    from agents.config_source import ConfigSource
 
     with pytest.raises(ConfigError, match=r"target_speed_range must be in \(0.0, 0.5\], got 0.0"):
         ConfigSource(target_speed_range=(0.0, 0.3))

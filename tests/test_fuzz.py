@@ -298,7 +298,7 @@ cli_argv = st.one_of(
               st.sampled_from(["0", "1", "-5", "q"]), st.just("--json"), st.just("-")).map(list),
     st.tuples(st.just("soak"), st.just("--steps"), st.sampled_from(["0", "3", "-2", "x", "1e3"]),
               st.just("--no-progress"), st.just("--json"), st.just("-")).map(list),
-    st.tuples(st.just("train"), st.sampled_from(["--robots", "--timesteps", "--envs", "--workers",
+    st.tuples(st.just("train"), st.sampled_from(["--robots", "--timesteps", "--envs", "--seed",
                                                   "--config", "--scenario", "--resume"]),
               cli_values, st.just("--timesteps"), st.just("0")).map(list),
 )
@@ -335,7 +335,7 @@ train_fields = st.dictionaries(
 
 @example({"n_range": 5})  # 'int' object is not iterable
 @example({"net_arch": ["a"]})  # int("a")
-@example({"workers": "2"})  # compared with an int
+@example({"workers": "2"})  # a removed field, refused by name
 @example({"gamma": None})
 @example({"reward": None})
 @given(train_fields)

@@ -10,11 +10,11 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
-from agents.env_copies import ConfigSource, EnvCopy  # noqa: E402
+from agents.batched_vec_env import BatchedVecEnv  # noqa: E402
+from agents.config_source import ConfigSource  # noqa: E402
 from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory  # noqa: E402
 from agents.ppo_policy import PPOPolicy, load_model  # noqa: E402
 from agents.train import TrainConfig, make_model, make_vec_env, train, warm_start  # noqa: E402
-from agents.vec_env import TransportVecEnv  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
 from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402
@@ -81,15 +81,16 @@ def test_memory_spec_is_validated():
         SPEC.check_control_dt(0.005)
 
 
-def test_vec_env_with_memory_pads_resets_and_ends_like_without(small_disk, tmp_path):
+def test_vec_env_with_memory_resets_and_ends_like_without(small_disk, tmp_path):
     import json
 
     path = tmp_path / "n3.json"
     path.write_text(json.dumps(small_disk(3, layout="even")))
     source = ConfigSource(str(path), n_range=(2, 4), duration_s=0.3)
-    plain = TransportVecEnv(source, n_copies=1, seed=0)
+    plain = BatchedVecEnv(source, n_copies=1, seed=0, nthread=1)
     wide = MemorySpec(band=100.0, limit=100.0)  # random actions leave the default band
-    with_memory = TransportVecEnv(source, n_copies=1, seed=0, memory=wide)
+    with_memory = BatchedVecEnv(source, n_copies=1, seed=0, memory=wide, nthread=1)
+    assert with_memory.num_envs == 3  # the scenario's N alone: no padded slot
     assert with_memory.observation_space.shape == (WIDTH,)
     np.testing.assert_array_equal(with_memory.observation_space.high[len(OBS_FIELDS):], wide.limit)
     a, b = plain.reset(), with_memory.reset()
@@ -100,14 +101,12 @@ def test_vec_env_with_memory_pads_resets_and_ends_like_without(small_disk, tmp_p
     np.testing.assert_allclose(b[:3, len(OBS_FIELDS):], first_step(a), rtol=1e-6)
     rng = np.random.default_rng(0)
     for _ in range(30):  # 30 control steps: one episode end at the last
-        actions = rng.uniform(-0.3, 0.3, (4, 3)).astype(np.float32)
+        actions = rng.uniform(-0.3, 0.3, (3, 3)).astype(np.float32)
         a, _, da, ia = plain.step(actions)
         b, _, db, ib = with_memory.step(actions)
         np.testing.assert_array_equal(b[:, : len(OBS_FIELDS)], a)
         np.testing.assert_array_equal(db, da)
-        np.testing.assert_array_equal(b[3], 0.0)  # the padded slot stays all zero
-        assert ib[3]["terminal_observation"].shape == (WIDTH,)
-    assert da[:3].all()  # the episode ended on the last step
+    assert da.all()  # the episode ended on the last step
     terminal = ib[0]["terminal_observation"]
     assert terminal.shape == (WIDTH,) and np.abs(terminal[len(OBS_FIELDS):]).min() > 0.0
     np.testing.assert_allclose(b[:3, len(OBS_FIELDS):], first_step(a), rtol=1e-6)  # the next one too
@@ -118,7 +117,7 @@ def test_vec_env_with_memory_pads_resets_and_ends_like_without(small_disk, tmp_p
 def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
     import torch as th
 
-    cfg = TrainConfig().smoke().replace(memory=True, workers=0)
+    cfg = TrainConfig().smoke().replace(memory=True)
     venv = make_vec_env(cfg, 0)
     try:
         model = make_model(cfg, venv, tb_dir=tmp_path)
@@ -150,9 +149,9 @@ def test_warm_start_keeps_the_old_policy_and_value_exactly(tmp_path):
 
 
 def test_ppo_policy_builds_the_memory_as_training_does(tmp_path, small_disk):
-    """A memory model's PPOPolicy feeds its network what the training env copy would."""
+    """A memory model's PPOPolicy feeds its network what the training vec env would."""
     out = tmp_path / "run"
-    cfg = TrainConfig().smoke().replace(memory=True, out_dir=str(out), workers=0, progress_bar=False,
+    cfg = TrainConfig().smoke().replace(memory=True, out_dir=str(out), progress_bar=False,
                                         eval_episodes=1)
     train(cfg)
     policy = PPOPolicy.for_env(TransportEnv(**small_disk(3)), str(out / "model.zip"))
@@ -178,14 +177,15 @@ def test_ppo_policy_builds_the_memory_as_training_does(tmp_path, small_disk):
 
     path = tmp_path / "n3.json"
     path.write_text(json.dumps(small_disk(3, layout="even", duration_s=1.0)))
-    copy = EnvCopy(ConfigSource(str(path), n_range=(3, 3), duration_s=1.0), copy_seed=5, memory=wide)
-    obs = copy.reset()
+    venv = BatchedVecEnv(ConfigSource(str(path), n_range=(3, 3), duration_s=1.0), n_copies=1, seed=5,
+                         memory=wide, nthread=1)
+    obs = venv.reset()
     policy.reset(0)
-    env = copy.env
+    agents = [f"robot_{i}" for i in range(3)]  # slot i is robot i of the one copy
     for _ in range(60):
-        agents_obs = dict(zip(env.agents, obs[:, : len(OBS_FIELDS)], strict=True))
-        actions = policy.act(agents_obs)
+        actions = policy.act(dict(zip(agents, obs[:, : len(OBS_FIELDS)], strict=True)))
         np.testing.assert_allclose(seen[-1], obs, rtol=0, atol=1e-7)
-        obs, _, done, _ = copy.step(np.stack([actions[a] for a in env.possible_agents]))
-        assert not done
+        obs, _, dones, _ = venv.step(np.stack([actions[a] for a in agents]))
+        assert not dones.any()
+    venv.close()
     assert np.abs(seen[-1][:, len(OBS_FIELDS):]).min() > 0.0

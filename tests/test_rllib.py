@@ -177,8 +177,7 @@ def test_two_train_iterations_with_one_shared_policy_and_variable_n(local_ray):
     """Issue 13's RLlib check, through the project's adapter; N varies within the run."""
     from agents.rllib_train import MODULE_ID, RLlibSettings, agent_steps, build_config
 
-    cfg = TrainConfig(n_range=(2, 4), duration_s=0.2, n_envs=4, n_steps=20, batch_size=40, n_epochs=1,
-                      workers=1)
+    cfg = TrainConfig(n_range=(2, 4), duration_s=0.2, n_envs=4, n_steps=20, batch_size=40, n_epochs=1)
     algo = build_config(cfg, RLlibSettings(num_env_runners=1, envs_per_runner=2).resolved(cfg)).build_algo()
     try:
         results = [algo.train() for _ in range(2)]

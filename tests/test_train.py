@@ -15,7 +15,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
 from stable_baselines3 import PPO  # noqa: E402
 
-from agents.env_copies import ConfigSource  # noqa: E402
+from agents.config_source import ConfigSource  # noqa: E402
 from agents.ppo_policy import PPOPolicy  # noqa: E402
 from agents.train import TrainConfig, train  # noqa: E402
 from transport_env.benchmark.evaluation import run_episode  # noqa: E402
@@ -168,7 +168,7 @@ def test_a_fresh_run_refuses_to_overwrite(smoke_run):
 
 def test_same_seed_trains_the_same_weights(tmp_path):
     def weights(name: str) -> list[np.ndarray]:
-        cfg = TrainConfig(out_dir=str(tmp_path / name), workers=0, progress_bar=False,
+        cfg = TrainConfig(out_dir=str(tmp_path / name), progress_bar=False,
                           reference_policy=None).smoke()
         model = PPO.load(train(cfg).model_path, device="cpu")
         return [p.detach().numpy().copy() for p in model.policy.parameters()]
@@ -194,8 +194,6 @@ def test_ppo_policy_runs_at_another_n(smoke_run, small_disk):
 
 
 def test_train_config_validates_and_round_trips(tmp_path):
-    with pytest.raises(ConfigError, match="batch_size"):
-        TrainConfig(batch_size=1000, vec_env="process")
     with pytest.raises(ConfigError, match="n_range"):
         TrainConfig(n_range=(1, 4))
     for n_range in ((2.7, 3.9), (2,), "28", 28):  # truncated, unpacked or iterated before
@@ -296,10 +294,18 @@ def test_values_that_would_break_training_are_refused_by_name(field, value, mess
         TrainConfig(**{field: value})
 
 
-def test_workers_bind_only_the_process_adapter():
-    assert TrainConfig(n_envs=1).workers == 2  # the batched adapter has no workers
-    with pytest.raises(ConfigError, match="workers"):
-        TrainConfig(n_envs=1, vec_env="process")
+def test_the_removed_process_adapter_is_refused_by_name(capsys):
+    """``--vec-env``/``--workers`` are gone from ``transport train`` (argparse names the
+    flag), and a config saved before them says why its keys are refused."""
+    for flag, value in (("--vec-env", "process"), ("--workers", "2")):
+        with pytest.raises(SystemExit) as exc:
+            main(["train", "--smoke", flag, value])
+        assert exc.value.code == 2
+        assert f"unrecognized arguments: {flag} {value}" in capsys.readouterr().err
+    saved = {**TrainConfig().to_dict(), "vec_env": "batched", "workers": 2}
+    with pytest.raises(ConfigError, match=r"\['vec_env', 'workers'\] were removed with the process "
+                                          r"adapter .*; delete them"):
+        TrainConfig.from_dict(saved)
 
 
 def test_init_from_a_file_that_is_no_model_is_refused(tmp_path):

@@ -405,14 +405,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", help="'random' (N from --robots), or a scenario/suite name or JSON file")
     p.add_argument("--robots", help="N range, e.g. 2-8")
     p.add_argument("--envs", type=int, help="env copies")
-    p.add_argument("--workers", type=int, help="worker processes of --vec-env process (0 = in-process)")
-    p.add_argument("--vec-env", choices=("batched", "process"),
-                   help="batched: all copies on mujoco.batch (default); process: worker processes")
     p.add_argument("--resume", metavar="CHECKPOINT", help="continue from a checkpoint (.zip; with "
                    "--engine rllib a checkpoint folder)")
     p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3",
                    help="sb3 (default) or rllib (Ray RLlib, needs the rllib extra; docs/scaling.md)")
-    p.add_argument("--num-env-runners", type=int, help="rllib: remote env runners (default: --workers)")
+    p.add_argument("--num-env-runners", type=int, help="rllib: remote env runners (default 2)")
     p.add_argument("--envs-per-runner", type=int, help="rllib: envs each runner steps "
                    "(default: env copies / runners)")
     p.add_argument("--num-learners", type=int, help="rllib: remote learners (default 0: in the driver)")

@@ -701,7 +701,7 @@ class TransportVectorEnv(VectorEnv):
         seed: base seed (copy k: ``seed + k``); ``reset(seed=...)`` replaces it.
         nthread: threads per batch (default: the available cores).
         stagger: cut copy k's first episode after each seed to (k + 1) / K of its
-            duration, so the copies' episodes spread in phase (as ``agents.vec_env``).
+            duration, so the copies' episodes spread in phase.
         pool: step the batches of all groups at once on a pool of ``nthread`` threads,
             one thread per batch (default: when there are several groups); False steps
             group after group, each batch on ``nthread`` threads. ``pooled`` says which.
