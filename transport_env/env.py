@@ -304,9 +304,12 @@ class TransportEnv(ParallelEnv):
       loads of the rolling resistance are read from MuJoCo's ``cfrc_ext``, which
       ``mujoco.batch`` binds (an accelerometer in the scene makes every step compute it),
       instead of ``efc_force`` rows and ``mj_contactForce``: the grasp forces are equal to
-      the last bit, and a wheel's load is now its vertical contact force (v2 also counted
-      a wheel rubbing another robot as load). Every episode checked (``paper``, ``robust``,
-      ``random-medium``, ``mass-change``) is bit-identical to v2. MuJoCo's own rolling
+      the last bit, and a wheel's load is now its vertical contact force. v2 also counted
+      a wheel's contact with another robot as load: in ``mass-change`` seed 1 a 46 N
+      sideways push between two wheels added 34 N to one wheel's load and so to its
+      rolling moment. Episodes without rolling resistance are unchanged (the sensor
+      changes no dynamics); with it they are unchanged until a wheel touches another
+      robot (``mass-change``: 3 of 5 ``adaptive`` episodes identical). MuJoCo's own rolling
       friction (``condim`` 6) was measured and not adopted (Rolling resistance, above).
       Events (motor failures, mass changes, schedule legs) fire by control-step count,
       at the first step at or after their time, instead of comparing MuJoCo's
