@@ -309,8 +309,9 @@ class TransportEnv(ParallelEnv):
       sideways push between two wheels added 34 N to one wheel's load and so to its
       rolling moment. Episodes without rolling resistance are unchanged (the sensor
       changes no dynamics); with it they are unchanged until a wheel touches another
-      robot (``mass-change``: 4 of 5 ``adaptive`` episodes give the same metrics). MuJoCo's own rolling
-      friction (``condim`` 6) was measured and not adopted (Rolling resistance, above).
+      robot (``mass-change``: 4 of 5 ``adaptive`` episodes give the same metrics).
+      MuJoCo's own rolling friction (``condim`` 6) was measured and not adopted (Rolling
+      resistance, above).
       Events (motor failures, mass changes, schedule legs) fire by control-step count,
       at the first step at or after their time, instead of comparing MuJoCo's
       accumulated time, which drifts by -3.3e-8 s at 2,000 s. Refused now, by name:
