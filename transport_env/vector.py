@@ -79,6 +79,8 @@ ConfigFn = Callable[[int], TransportConfig]
 
 ASSIGNMENT_SAMPLES = 512
 """Seeds drawn to estimate how often a scenario draws each N (``assign_copies``)."""
+BACKENDS = ("c", "warp")
+"""``TransportBatch``'s physics: ``mujoco.batch`` on the CPU, or MuJoCo Warp on a Warp device."""
 MAX_DRAWS = 100_000
 """A copy gives up finding an episode of its N after this many seed draws in a row."""
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -188,13 +190,30 @@ class TransportBatch:
         first_copy: index of copy 0 among all copies (its seed offset).
         first_fractions: per copy, the share of its first episode's duration to run
             after each seed (staggering; None: whole episodes).
+        backend: "c" (``mujoco.batch``) or "warp" (MuJoCo Warp, float32, on ``device``:
+            ``transport_env.warp_backend``, ``docs/gpu.md``; needs the ``warp`` extra).
+        device: the Warp device ("cpu", "cuda:0"; default Warp's); backend "warp" only.
 
     Attributes after ``reset``: ``configs`` (each copy's episode config), ``seeds``
     (each copy's episode seed), ``shells`` (each copy's ``TransportEnv``).
     """
 
+    def __new__(cls, *args, backend: str = "c", **kwargs):
+        # backend="warp" makes the MuJoCo Warp subclass, imported only then: mujoco_warp is
+        # an optional extra.
+        if cls is TransportBatch and backend == "warp":
+            from transport_env.warp_backend import WarpBatch
+
+            cls = WarpBatch
+        return super().__new__(cls)
+
     def __init__(self, scenario, n_robots: int, num_envs: int, seed: int = 0, nthread: int | None = None,
-                 first_copy: int = 0, first_fractions=None):
+                 first_copy: int = 0, first_fractions=None, backend: str = "c", device: str | None = None):
+        if backend not in BACKENDS:
+            raise ConfigError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "c" and device is not None:
+            raise ConfigError(f"device is for backend='warp' only, got device={device!r} with backend='c'")
+        self.backend = backend
         self.source = config_source(scenario)
         self.n = int(n_robots)
         self.num_envs = check_int_range("num_envs", num_envs, 1)
@@ -288,11 +307,7 @@ class TransportBatch:
             first, _ = shell.reset(seed=seed)
             obs[k] = np.stack(list(first.values()))
             self.seeds[k] = seed
-            layout = self._place(int(k), shell)
-            mujoco.mj_getState(shell.model, shell.data, layout.batch.state[k], _STATE)
-            # The serial env's reset (mj_resetData) zeroes its warnings; the state copied in
-            # does not hold them. A counter left at a blow-up's 1 would hide the next one.
-            layout.batch.warning[k] = 0
+            self._load_state(int(k), shell)
         self._bad_acc[ids] = 0
         self._last_obs[ids] = obs[ids]
         self.steps[ids] = 0
@@ -300,6 +315,14 @@ class TransportBatch:
         self._failed_sims[ids] = False
         self._weights_all = self._stack_weights()
         self._sync_models()
+
+    def _load_state(self, k: int, shell: TransportEnv) -> None:
+        """Copy the state of copy k's freshly reset shell into its row of the batch."""
+        layout = self._place(k, shell)
+        mujoco.mj_getState(shell.model, shell.data, layout.batch.state[k], _STATE)
+        # The serial env's reset (mj_resetData) zeroes its warnings; the state copied in
+        # does not hold them. A counter left at a blow-up's 1 would hide the next one.
+        layout.batch.warning[k] = 0
 
     def _shell(self, k: int, config: TransportConfig) -> TransportEnv:
         """Copy k's TransportEnv for ``config``: kept while the config repeats (a fixed
@@ -373,6 +396,10 @@ class TransportBatch:
         layout.models[k] = shell.model
         layout.dirty = True
         return layout
+
+    def _model_changed(self, k: int) -> None:
+        """Copy k's shell edited its model (a mass change): ``_sync_models`` passes it on."""
+        self._layouts[self._layout_of[k]].dirty = True
 
     def _sync_models(self) -> None:
         # set_models is ~20 us: the batch reads the shells' models, which resets edit
@@ -494,7 +521,7 @@ class TransportBatch:
         if changing.any():
             for c in np.flatnonzero(changing):
                 self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
-                self._layouts[self._layout_of[c]].dirty = True
+                self._model_changed(int(c))
             self._mass_pending &= ~changing
             self._sync_models()
         return act
@@ -631,13 +658,15 @@ class TransportVectorEnv(VectorEnv):
         pool: step the batches of all groups at once on a pool of ``nthread`` threads,
             one thread per batch (default: when there are several groups); False steps
             group after group, each batch on ``nthread`` threads. ``pooled`` says which.
+            Backend "warp" never pools (Warp runs its own launches).
+        backend, device: ``TransportBatch``'s, for every group.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, scenario="paper", num_envs: int = 32, copies: dict[int, int] | None = None,
                  seed: int = 0, nthread: int | None = None, stagger: bool = False,
-                 pool: bool | None = None):
+                 pool: bool | None = None, backend: str = "c", device: str | None = None):
         source = config_source(scenario)
         if copies is None:
             copies = assign_copies(source, num_envs)
@@ -651,7 +680,9 @@ class TransportVectorEnv(VectorEnv):
         # threads runs the batches of all groups at once (Batch.step releases the GIL),
         # rather than each small batch handing its few copies to nthread threads in turn.
         if pool is None:
-            pool = len(copies) > 1 and self.nthread > 1
+            pool = len(copies) > 1 and self.nthread > 1 and backend == "c"
+        elif pool and backend != "c":
+            raise ConfigError(f"pool must be false or None with backend={backend!r}, got {pool!r}")
         self.pooled = bool(pool)
         self._pool = ThreadPoolExecutor(self.nthread) if pool else None
         per_batch = 1 if self._pool is not None else self.nthread
@@ -659,7 +690,8 @@ class TransportVectorEnv(VectorEnv):
         start = 0
         for n in sorted(copies):
             fractions = ((start + np.arange(copies[n]) + 1) / total if stagger else None)
-            self.groups.append(TransportBatch(scenario, n, copies[n], seed, per_batch, start, fractions))
+            self.groups.append(TransportBatch(scenario, n, copies[n], seed, per_batch, start, fractions,
+                                              backend=backend, device=device))
             start += copies[n]
         self.n_copies = total
         self.copies = dict(copies)
