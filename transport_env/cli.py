@@ -101,11 +101,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from transport_env.benchmark.bench import BenchResult, run_bench
 
     try:
-        robots = tuple(int(n) for n in args.robots.split(","))
+        default = "8" if args.backend == "warp" else "2,4,8,16"
+        robots = tuple(int(n) for n in (args.robots or default).split(","))
     except ValueError:
         raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
-    results = run_bench(robots, control_steps=args.steps, num_envs=args.envs, nthread=args.threads,
-                        vector=not args.serial_only)
+    if args.backend == "warp":
+        from transport_env.benchmark.bench import bench_warp
+
+        # A CPU device steps a few copies at ~20 ms a physics step: the defaults stay small.
+        results = [bench_warp(n, num_envs=args.envs or 8, device=args.device, control_steps=args.steps or 20)
+                   for n in robots]
+    else:
+        if args.device is not None:
+            raise ConfigError(f"--device is for --backend warp only, got --device {args.device}")
+        results = run_bench(robots, control_steps=args.steps or 2000, num_envs=args.envs or 32,
+                            nthread=args.threads, vector=not args.serial_only)
     if args.json != "-":
         print(f"{'backend':>8} {'N':>3} {'K':>4} {'thr':>3} {'env steps/s':>12} {'agent steps/s':>14} "
               f"{'mj_step/s':>10} {'ratio':>6}")
@@ -330,15 +340,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("bench", help="serial and vector env throughput against raw physics, at several N")
-    p.add_argument("--robots", default="2,4,8,16", help="comma-separated N values (default 2,4,8,16)")
-    p.add_argument("--steps", type=_positive_int, default=2000,
-                   help="control steps per timing (default 2000)")
+    p.add_argument("--robots", help="comma-separated N values (default 2,4,8,16; --backend warp: 8)")
+    p.add_argument("--steps", type=_positive_int,
+                   help="control steps per timing (default 2000; --backend warp: 20)")
     p.add_argument("--json", type=_json_out, metavar="OUT",
                    help="also write results as JSON to OUT ('-' for stdout)")
-    p.add_argument("--envs", type=_positive_int, default=32, help="vector env copies K (default 32)")
+    p.add_argument("--envs", type=_positive_int, help="vector env copies K (default 32; --backend warp: 8)")
     p.add_argument("--threads", type=_positive_int,
                    help="mujoco.batch threads (default: the available cores)")
     p.add_argument("--serial-only", action="store_true", help="skip the vector rows")
+    p.add_argument("--backend", choices=("c", "warp"), default="c",
+                   help="c: serial and mujoco.batch rows; warp: MuJoCo Warp rows against raw mjw.step "
+                        "(docs/gpu.md)")
+    p.add_argument("--device", help="Warp device for --backend warp (cpu, cuda:0; default Warp's)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scenarios", help="list the named scenarios")

@@ -49,9 +49,10 @@ class BenchResult:
     backend: str = "serial"
     num_envs: int = 1
     nthread: int = 1
+    device: str | None = None  # the Warp device of a "warp" row
 
     def as_dict(self) -> dict:
-        return {
+        row = {
             "backend": self.backend,
             "n_robots": self.n_robots,
             "num_envs": self.num_envs,
@@ -61,6 +62,9 @@ class BenchResult:
             "physics_steps_per_s": self.physics_steps_per_s,
             "ratio": self.ratio,
         }
+        if self.device is not None:
+            row["device"] = self.device
+        return row
 
 
 @dataclass(frozen=True)
@@ -85,8 +89,10 @@ class ControllerCost:
 class _Timings:
     """Accumulates chunks of (env time, raw physics time) into one ``BenchResult``."""
 
-    def __init__(self, n_robots: int, copies: int, skip: int, backend: str, nthread: int):
+    def __init__(self, n_robots: int, copies: int, skip: int, backend: str, nthread: int,
+                 device: str | None = None):
         self.n, self.copies, self.skip, self.backend, self.nthread = n_robots, copies, skip, backend, nthread
+        self.device = device
         self.env_time = self.raw_time = 0.0
         self.steps = 0
         self.ratios: list[float] = []
@@ -102,7 +108,7 @@ class _Timings:
         return BenchResult(n_robots=self.n, env_steps_per_s=env_rate, agent_steps_per_s=env_rate * self.n,
                            physics_steps_per_s=self.steps * self.copies * self.skip / self.raw_time,
                            ratio=float(np.median(self.ratios)), backend=self.backend,
-                           num_envs=self.copies, nthread=self.nthread)
+                           num_envs=self.copies, nthread=self.nthread, device=self.device)
 
 
 class _SerialBench:
@@ -172,6 +178,86 @@ class _VectorBench:
         t_raw = time.perf_counter() - start
         if count and not ended:  # a reset inside the chunk makes its timing incomparable
             self.timings.add(steps, t_env, t_raw)
+
+
+class _WarpBench:
+    """A ``TransportBatch(backend="warp")`` against ``mjw.step`` on a second mjw Data of the
+    same mjw Model, started from a copy of its worlds' state."""
+
+    def __init__(self, n_robots: int, num_envs: int, device: str | None, seed: int):
+        import mujoco_warp as mjw
+        import warp as wp
+
+        from transport_env.vector import TransportBatch
+        from transport_env.warp_backend import STATE_FIELDS
+
+        self.mjw, self.wp, self.fields = mjw, wp, STATE_FIELDS
+        self.env = TransportBatch(bench_config(n_robots), n_robots, num_envs, seed=seed, backend="warp",
+                                  device=device)
+        self.env.reset()
+        (self.group,) = self.env._groups.values()
+        ref, sizes = self.group.reference, self.env.sizes
+        with wp.ScopedDevice(self.env.device):
+            self.raw = mjw.put_data(ref, mujoco.MjData(ref), nworld=num_envs, nconmax=sizes.nconmax,
+                                    njmax=sizes.njmax)
+        self.graph = None
+        self.timings = _Timings(n_robots, num_envs, self.env.frame_skip, "warp", 1, str(self.env.device))
+
+    def _raw_step(self) -> None:
+        mjw, wp, g = self.mjw, self.wp, self.group
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        elif self.env.device.is_cuda:  # as the env does: kernels are compiled, replay a graph
+            with wp.ScopedCapture() as capture:
+                for _ in range(self.env.frame_skip):
+                    mjw.step(g.model, self.raw)
+            self.graph = capture.graph
+            wp.capture_launch(self.graph)
+        else:
+            for _ in range(self.env.frame_skip):
+                mjw.step(g.model, self.raw)
+
+    def chunk(self, rng: np.random.Generator, steps: int, count: bool = True) -> None:
+        env, wp, k = self.env, self.wp, self.env.num_envs
+        controls = rng.uniform(-1.0, 1.0, (steps, k, env.n, 3))
+        with wp.ScopedDevice(env.device):
+            for name in self.fields:
+                wp.copy(getattr(self.raw, name), getattr(self.group.data, name))
+            ctrl = self.raw.ctrl.numpy()
+            idx = env._action_idx
+            wp.synchronize_device()
+            start = time.perf_counter()
+            ended = False
+            for a in controls:
+                _, _, terminated, truncated, _ = env.step(a)
+                ended |= bool(terminated.any() or truncated.any())
+            wp.synchronize_device()
+            t_env = time.perf_counter() - start
+            start = time.perf_counter()
+            for a in controls:
+                # The host-side control write, as the env's numpy API makes (an alias on the CPU).
+                ctrl[:, idx] = a.reshape(k, -1)
+                if not env.device.is_cpu:
+                    self.raw.ctrl.assign(ctrl)
+                self._raw_step()
+            wp.synchronize_device()
+            t_raw = time.perf_counter() - start
+        if count and not ended:
+            self.timings.add(steps, t_env, t_raw)
+
+
+def bench_warp(n_robots: int, num_envs: int = 8, device: str | None = None, control_steps: int = 20,
+               seed: int = 0, chunk: int = 5) -> BenchResult:
+    """``bench_vector`` for ``TransportBatch(backend="warp")`` on ``device``, against raw
+    ``mjw.step`` on the same mjw Model: chunks of ``chunk`` control steps, each run twice
+    from the same world states with the same random controls; the first chunk (which
+    compiles the kernels on a cold Warp cache) is not counted."""
+    bench = _WarpBench(n_robots, num_envs, device, seed)
+    rng = np.random.default_rng(seed)
+    bench.chunk(rng, 1, count=False)
+    for _ in range(max(1, control_steps // chunk)):
+        bench.chunk(rng, chunk)
+    return bench.timings.result()
 
 
 def bench_one(n_robots: int, control_steps: int = 2000, seed: int = 0, chunk: int = 100) -> BenchResult:
