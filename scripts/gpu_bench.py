@@ -4,7 +4,7 @@ On a GPU machine, one command measures K = 1,024 ... 32,768 copies at N = 8 and 
 
     python scripts/gpu_bench.py --out gpu_bench.json
 
-and finishes within ``--budget-s`` (540 s by default): each configuration gets the time
+and finishes within ``--budget-s`` (540 s by default), smallest K first: each configuration gets the time
 left divided by the configurations left, and one whose setup alone is predicted (from
 the per-copy setup time measured so far) to overrun its share is skipped with the
 reason in its row. Each row runs ``transport_env.benchmark.bench._WarpBench``: the
@@ -156,7 +156,9 @@ def run(args: Args) -> dict:
 
     began = time.perf_counter()
     device = warp_device(args.device)
-    configs = [(n, k) for n in args.robots for k in sorted(args.envs)]
+    # Smallest K first, at every N: the largest configurations come last, where the
+    # budget skips them, rather than crowding out all of the second N.
+    configs = [(n, k) for k in sorted(args.envs) for n in args.robots]
     rows = []
     per_copy: dict[int, float] = {}  # setup seconds per copy, by N (largest N seen so far if new)
     for i, (n, k) in enumerate(configs):

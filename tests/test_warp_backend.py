@@ -143,6 +143,27 @@ def test_a_seed_and_its_actions_give_bit_identical_warp_trajectories():
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize(("scenario", "n", "k"), [("paper", 8, 2), ("random-small", 2, 3)])
+def test_the_gpu_data_path_gives_the_cpu_alias_paths_trajectories_bit_for_bit(scenario, n, k):
+    """Off the CPU, host views are copies pulled after each step (body frames gathered on
+    the device through torch) and pushed after each write; run here on the CPU device,
+    that path must give exactly the aliasing path's observations and states (paper: one
+    mjw Data read in place; random-small: several, gathered)."""
+    runs = []
+    for alias in (True, False):
+        batch = TransportBatch(scenario, n, k, seed=1, backend="warp", device="cpu")
+        batch._alias = alias
+        obs = [batch.reset()]
+        rng = np.random.default_rng(1)
+        for _ in range(10):
+            obs.append(batch.step(rng.uniform(-1.0, 1.0, (k, n, 3)))[0])
+        assert batch._single is (alias and scenario == "paper")
+        runs.append((np.stack(obs), batch.qpos, batch.get_data(k - 1).qvel))
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def _eventful(seed: int):
     """robust's episodes cut to 0.3 s, with a motor failure, a mass change, a schedule or
     sensor noise by seed (as tests/test_vector.py): every event path and many autoresets."""

@@ -150,6 +150,7 @@ class _Group:
     def __init__(self, key: tuple, reference: mujoco.MjModel):
         self.key = key
         self.reference = reference  # the first such model seen (a private copy)
+        self.reference_bytes = {name: np.asarray(getattr(reference, name)).tobytes() for name in _BATCHABLE}
         self.copies = np.zeros(0, dtype=np.int64)  # copy id of each world
         self.batched: tuple[str, ...] = ()
         self.model = self.data = None
@@ -178,7 +179,9 @@ class WarpBatch(TransportBatch):
         if sizes is not None and not isinstance(sizes, WarpSizes):
             raise ConfigError(f"sizes must be a WarpSizes or None, got {type(sizes).__name__}")
         self.device = warp_device(device)
-        self._cpu = self.device.is_cpu
+        # On the CPU, host views alias the Warp arrays; elsewhere they are copies, pulled after
+        # each step and pushed after each write (a test runs that path on the CPU too).
+        self._alias = self.device.is_cpu
         self.sizes = sizes
         super().__init__(scenario, n_robots, num_envs, seed, nthread, first_copy, first_fractions,
                          backend="c")
@@ -228,7 +231,7 @@ class WarpBatch(TransportBatch):
         if self._group_of[k] != key:
             self._moved = True
         self._group_of[k] = key
-        self._diffs[k] = self._model_diffs(shell.model, group.reference)
+        self._diffs[k] = self._model_diffs(shell.model, group)
         d = shell.data
         self._staged[k] = {name: np.array(getattr(d, name)) for name in STATE_FIELDS}
         self._time[k] = d.time
@@ -236,16 +239,19 @@ class WarpBatch(TransportBatch):
         self.overflow_flags[k] = 0
 
     @staticmethod
-    def _model_diffs(model: mujoco.MjModel, reference: mujoco.MjModel) -> dict[str, np.ndarray]:
+    def _model_diffs(model: mujoco.MjModel, group: _Group) -> dict[str, np.ndarray]:
+        """The batchable fields of ``model`` that differ from ``group``'s reference model
+        (compared as bytes: 0.3 ms a model against 0.9 for np.array_equal field by field)."""
+        ref = group.reference_bytes
         out = {}
         for name in _BATCHABLE:
             value = getattr(model, name)
-            if not np.array_equal(value, getattr(reference, name)):
+            if value.tobytes() != ref[name]:
                 out[name] = np.array(value)
         return out
 
     def _model_changed(self, k: int) -> None:
-        self._diffs[k] = self._model_diffs(self.shells[k].model, self._groups[self._group_of[k]].reference)
+        self._diffs[k] = self._model_diffs(self.shells[k].model, self._groups[self._group_of[k]])
         self._changed.add(k)
 
     def _sync_models(self) -> None:
@@ -323,10 +329,10 @@ class WarpBatch(TransportBatch):
 
     def _pull(self, array: wp.array) -> np.ndarray:
         """A host view of a Warp array: an alias on the CPU, a copy from a GPU."""
-        return array.numpy()
+        return array.numpy() if self._alias else array.numpy().copy()
 
     def _push(self, array: wp.array, host: np.ndarray) -> None:
-        if not self._cpu:
+        if not self._alias:
             array.assign(host)
 
     def _write_states(self, group: _Group, copies, states: dict) -> None:
@@ -367,7 +373,7 @@ class WarpBatch(TransportBatch):
         k = self.num_envs
         self._active = groups
         # One group in copy order on the CPU: the step reads mjw's own arrays, no copies.
-        self._single = (self._cpu and len(groups) == 1
+        self._single = (self._alias and len(groups) == 1
                         and np.array_equal(groups[0].copies, np.arange(k)))
         first = groups[0].arrays
         if self._single:
@@ -385,9 +391,33 @@ class WarpBatch(TransportBatch):
 
     def _frames(self, g: _Group) -> None:
         """The step's ``xmat`` rows of group g's copies, from mjw's body quaternions."""
-        if not self._cpu:  # a GPU's arrays come back to the host once a step
-            g.arrays = {name: self._pull(getattr(g.data, name)) for name in _READS}
+        if not self._alias:  # a GPU's arrays come back to the host once a step
+            self._pull_reads(g)
         quat_to_mat(g.arrays["xquat"], self._views["xmat"], g.copies if not self._single else None)
+
+    def _pull_reads(self, g: _Group) -> None:
+        """Copy the step's inputs from the device: qpos and qvel whole, and of the body
+        frames only the bodies the task reads (cores, payload), gathered on the device
+        through torch when it is there (N + 1 of ~7 N bodies)."""
+        g.arrays["qpos"], g.arrays["qvel"] = self._pull(g.data.qpos), self._pull(g.data.qvel)
+        bodies = self._bodies()
+        try:
+            import torch
+        except ImportError:
+            torch = None
+        for name in ("xquat", "xpos", "xipos"):
+            array = getattr(g.data, name)
+            if torch is None:
+                g.arrays[name] = self._pull(array)
+            else:
+                index = torch.as_tensor(bodies, device=wp.device_to_torch(self.device))
+                g.arrays[name][:, bodies] = wp.to_torch(array).index_select(1, index).cpu().numpy()
+
+    def _bodies(self) -> np.ndarray:
+        if getattr(self, "_read_bodies", None) is None:
+            phys = self.physics
+            self._read_bodies = np.unique(np.concatenate([phys.core_body, [phys.payload_body]]))
+        return self._read_bodies
 
     def _gather(self) -> None:
         v = self._views
