@@ -154,6 +154,7 @@ def run(args: Args) -> dict:
 
     from transport_env.warp_backend import warp_device
 
+    wp.config.log_level = wp.LOG_WARNING  # no banner and kernel-load lines between the rows on stdout
     began = time.perf_counter()
     device = warp_device(args.device)
     # Smallest K first, at every N: the largest configurations come last, where the

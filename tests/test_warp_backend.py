@@ -380,7 +380,7 @@ def test_transport_bench_prints_a_warp_row():
         check=True,
         cwd=ROOT,
     )
-    (row,) = json.loads(out.stdout[out.stdout.index("{") :])["results"]
+    (row,) = json.loads(out.stdout)["results"]  # stdout is the JSON alone
     assert (
         row["backend"] == "warp" and row["device"] == "cpu" and row["n_robots"] == 8 and row["num_envs"] == 2
     )

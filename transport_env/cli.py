@@ -106,8 +106,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
     except ValueError:
         raise ConfigError(f"--robots must be comma-separated integers, got {args.robots!r}") from None
     if args.backend == "warp":
+        try:
+            import warp
+        except ImportError:
+            raise ConfigError("--backend warp needs mujoco-warp: pip install 'transport-env[warp]'") from None
+
         from transport_env.benchmark.bench import bench_warp
 
+        # Warp prints its banner and every kernel load on stdout, which --json - needs clean.
+        warp.config.log_level = warp.LOG_WARNING
+        print("transport bench: mujoco_warp compiles its kernels on a model's first step (~1.5 min on "
+              "a CPU with a cold ~/.cache/warp)", file=sys.stderr)
         # A CPU device steps a few copies at ~20 ms a physics step: the defaults stay small.
         results = [bench_warp(n, num_envs=args.envs or 8, device=args.device, control_steps=args.steps or 20)
                    for n in robots]
