@@ -230,6 +230,23 @@ def test_events_and_autoresets_keep_the_c_backends_contract():
     assert residual.max() < 2e-3, residual  # the arm tips hold their own copy's grasp points
 
 
+@pytest.mark.slow
+def test_a_suites_episodes_leave_no_shells_keys_or_groups_behind():
+    """random-small builds a shell per episode, and its payloads move copies between model
+    structures at every reset: what the backend keeps stays bounded by the copies."""
+
+    def short(seed: int):
+        return get_scenario("random-small").config(seed).replace(duration_s=0.02)
+
+    batch = TransportBatch(short, 2, 3, backend="warp", device="cpu")
+    batch.reset()
+    for _ in range(40):
+        batch.step(np.zeros((3, 2, 3)))
+    assert batch.builds >= 60  # ~20 episodes a copy, a new config each
+    assert len(batch._shared) <= 3 and len(batch._keys) <= 3 and len(batch._groups) <= 3
+    assert sorted(int(c) for g in batch._groups.values() for c in g.copies) == [0, 1, 2]
+
+
 # ---------------------------------------------------------------- the adaptive controller
 def _adaptive_episodes(backend: str, seeds=(0, 1, 2), duration_s: float = 10.0, float32_start: bool = False):
     """The metrics of paper episodes of ``seeds`` (the serial evaluation's seeds) cut to

@@ -37,6 +37,7 @@ from __future__ import annotations
 import copy as _copy
 import dataclasses
 import hashlib
+import weakref
 
 import mujoco
 import numpy as np
@@ -195,7 +196,9 @@ class WarpBatch(TransportBatch):
         self._world_of = np.full(k, -1, dtype=np.int64)
         self._diffs: list[dict[str, np.ndarray]] = [{} for _ in range(k)]
         self._staged: dict[int, dict[str, np.ndarray]] = {}
-        self._keys: dict[int, tuple[mujoco.MjModel, tuple]] = {}  # id(model) -> (model, key)
+        # shell -> (its model, the model's structure key); weak, so that shells dropped for
+        # a new config (a suite builds one per episode) take their entry with them.
+        self._keys: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._shared: dict[TransportConfig, TransportEnv] = {}
         self._moved = False  # a copy changed group since the last sync
         self._changed: set[int] = set()  # copies whose shell edited its model (mass changes)
@@ -208,23 +211,26 @@ class WarpBatch(TransportBatch):
         if shareable and config in self._shared:
             self.shells[k], self.configs[k] = self._shared[config], config
         shell = super()._shell(k, config)
-        if shareable:
-            self._shared.setdefault(config, shell)
+        if shareable and config not in self._shared:
+            self._shared[config] = shell
+            if len(self._shared) > self.num_envs:  # a suite: forget the configs no copy runs now
+                live = {id(s) for s in self.shells}
+                self._shared = {c: s for c, s in self._shared.items() if id(s) in live}
         return shell
 
-    def _key(self, model: mujoco.MjModel) -> tuple:
-        # Cached per model object: a shell's model keeps its structure for its life (resets
-        # and mass changes edit batched fields only).
-        hit = self._keys.get(id(model))
-        if hit is None or hit[0] is not model:
-            hit = self._keys[id(model)] = (model, _structure_key(model))
+    def _key(self, shell: TransportEnv) -> tuple:
+        # Cached per shell: its model keeps its structure for its life (resets and mass
+        # changes edit batched fields only).
+        hit = self._keys.get(shell)
+        if hit is None or hit[0] is not shell.model:
+            hit = self._keys[shell] = (shell.model, _structure_key(shell.model))
         return hit[1]
 
     # ------------------------------------------------------------------ state in
     def _load_state(self, k: int, shell: TransportEnv) -> None:
         """Stage copy k's reset state and model (its batched fields' differences from its
         group's reference); ``_sync_models`` writes them into the worlds."""
-        key = self._key(shell.model)
+        key = self._key(shell)
         group = self._groups.get(key)
         if group is None:
             group = self._groups[key] = _Group(key, _copy.copy(shell.model))
