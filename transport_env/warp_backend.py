@@ -165,7 +165,8 @@ class WarpBatch(TransportBatch):
     """``TransportBatch`` on MuJoCo Warp; see the module docstring. Built by
     ``TransportBatch(..., backend="warp", device=...)``.
 
-    Extra args:
+    Args are ``TransportBatch``'s (``nthread`` is accepted and unused: Warp schedules its
+    own launches), and:
         device: a Warp device ("cpu", "cuda:0"; default Warp's default device).
         sizes: per-world contact and constraint buffers (default ``WarpSizes.for_model``).
     Extra attributes: ``device``, ``sizes``, ``overflow_flags`` (K,) mjw overflow bits seen

@@ -5,7 +5,8 @@ back to back: env simulated-seconds per wall-second over raw physics simulated-s
 per wall-second, both from the same state with the same random controls. The serial
 env is measured against ``mj_step`` on one ``MjData``, the vector env
 (``transport_env.vector``) against ``mujoco.batch.Batch.step`` on the same models and
-threads. ``bench_controller`` prices the reference controller against the env step.
+threads, its warp backend (``bench_warp``) against ``mjw.step`` on the same mjw Model.
+``bench_controller`` prices the reference controller against the env step.
 """
 
 from __future__ import annotations
@@ -37,9 +38,10 @@ def bench_config(n_robots: int) -> TransportConfig:
 
 @dataclass(frozen=True)
 class BenchResult:
-    """One row: ``backend`` "serial" (one ``TransportEnv``) or "vector" (``num_envs``
-    copies on ``nthread`` threads); ``physics_steps_per_s`` counts raw ``mj_step``s
-    (all copies); ``ratio`` = env throughput / raw physics throughput."""
+    """One row: ``backend`` "serial" (one ``TransportEnv``), "vector" (``num_envs``
+    copies on ``nthread`` threads) or "warp" (``num_envs`` copies on the Warp ``device``);
+    ``physics_steps_per_s`` counts raw ``mj_step``s (``mjw.step`` world-steps for "warp";
+    all copies); ``ratio`` = env throughput / raw physics throughput."""
 
     n_robots: int
     env_steps_per_s: float
