@@ -131,6 +131,8 @@ def test_first_50_steps_of_random_small_match_the_c_backend(n):
 
 @pytest.mark.slow
 def test_a_seed_and_its_actions_give_bit_identical_warp_trajectories():
+    """A new batch, and the same batch reset with the seed again (its worlds rebuilt and
+    rewritten: random-small's copies sit in several mjw Data), repeat bit for bit."""
     runs = []
     for _ in range(2):
         batch = TransportBatch("paper", 8, 2, seed=4, backend="warp", device="cpu")
@@ -139,6 +141,17 @@ def test_a_seed_and_its_actions_give_bit_identical_warp_trajectories():
         for _ in range(10):
             batch.step(rng.uniform(-1.0, 1.0, (2, 8, 3)))
         runs.append((batch.qpos, batch.qvel))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    batch = TransportBatch("random-small", 3, 3, backend="warp", device="cpu")
+    runs = []
+    for _ in range(2):
+        obs = [batch.reset(seed=5)]
+        rng = np.random.default_rng(0)
+        for _ in range(8):
+            obs.append(batch.step(rng.uniform(-1.0, 1.0, (3, 3, 3)))[0])
+        runs.append((np.stack(obs), batch.qpos))
+    assert len(batch._groups) >= 2
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
 
