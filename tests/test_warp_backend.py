@@ -177,6 +177,85 @@ def test_the_gpu_data_path_gives_the_cpu_alias_paths_trajectories_bit_for_bit(sc
         np.testing.assert_array_equal(a, b)
 
 
+# Largest |torch - numpy| of the step's outputs from the same float32 state, measured
+# 2026-12-24: observations 2.09e-7 (torch computes them in float32, numpy in float64 then
+# rounds: ~2 float32 ulps), bound 2x; rewards 6.9e-18 (float64 both), bound one float64
+# epsilon (2.2e-16), since exp may round an ulp apart between builds.
+TORCH_TASK_BOUND = {"obs": 4e-7, "reward": 2.2e-16}
+
+
+@pytest.mark.slow
+def test_the_task_functions_run_on_torch_tensors_aliasing_the_warp_arrays():
+    """Observations, rewards and termination codes from the same task functions on torch
+    tensors that alias the mjw Data (``wp.to_torch``: no copy) equal the step's numpy ones."""
+    torch = pytest.importorskip("torch")
+    import warp as wp
+
+    from transport_env.observation import build_observations
+    from transport_env.physics import PayloadExtent
+
+    k, n = 2, 8
+    batch = TransportBatch("paper", n, k, seed=2, backend="warp", device="cpu")
+    batch.reset()
+    (group,) = batch._groups.values()
+    t = {name: wp.to_torch(getattr(group.data, name)) for name in ("qpos", "qvel", "xquat", "xpos", "xipos")}
+    phys, as_t = batch.physics, torch.as_tensor
+    extent = PayloadExtent(*(as_t(f) for f in batch._extent))
+    rng = np.random.default_rng(2)
+    previous, worst_obs, worst_reward = None, 0.0, 0.0
+    for _ in range(6):
+        a = rng.uniform(-1.0, 1.0, (k, n, 3))
+        obs, reward, _, _, info = batch.step(a)
+        xmat = torch.empty((*t["xquat"].shape[:-1], 9), dtype=t["xquat"].dtype)
+        quat_to_mat(t["xquat"], xmat)
+        heading, yaw_rate, forward, arm, arm_rate, upright = phys.proprioception_of(
+            xmat, t["qpos"], t["qvel"]
+        )
+        speed, target = as_t(batch.target_speed), as_t(batch.target_heading)
+        o = build_observations(
+            heading - target[:, None],
+            yaw_rate,
+            forward,
+            arm,
+            arm_rate,
+            speed[:, None],
+            batch.observation_space,
+        )
+        vel, omega = phys.payload_motion_of(xmat, t["qvel"], t["xpos"], t["xipos"])
+        act = as_t(a)
+        terms = task.reward_terms(
+            task.PayloadMotion(vel[:, :2], omega[:, 2]),
+            speed,
+            target,
+            act,
+            arm,
+            as_t(batch._arm_limit),
+            batch._weights_all,
+            previous_actions=act if previous is None else previous,
+        )
+        previous = act
+        finite = torch.isfinite(t["qpos"]).all(-1) & torch.isfinite(t["qvel"]).all(-1)
+        possible = phys.payload_floor_possible_of(t["qpos"], extent)
+        code = task.termination_code(
+            finite,
+            phys.peak_speed_of(t["qvel"], as_t(batch._wheel_radius)),
+            torch.zeros(k),
+            upright.amin(-1),
+            phys.payload_drop_of(t["xpos"], as_t(batch._grasp_height)),
+            as_t(batch._tip_cos),
+            as_t(batch._drop_limit),
+            payload_grounded=possible & False,
+        )
+        assert o.dtype == torch.float32 and o.shape == obs.shape
+        np.testing.assert_array_equal(code.numpy(), info["termination_code"])
+        np.testing.assert_array_equal(
+            possible.numpy(), phys.payload_floor_possible_of(batch._views["qpos"], batch._extent)
+        )
+        worst_obs = max(worst_obs, float(np.abs(o.numpy() - obs).max()))
+        worst_reward = max(worst_reward, float(np.abs(task.sum_terms(terms).numpy() - reward).max()))
+    assert worst_obs <= TORCH_TASK_BOUND["obs"] and worst_reward <= TORCH_TASK_BOUND["reward"]
+
+
 def _eventful(seed: int):
     """robust's episodes cut to 0.3 s, with a motor failure, a mass change, a schedule or
     sensor noise by seed (as tests/test_vector.py): every event path and many autoresets."""

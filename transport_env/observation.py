@@ -13,6 +13,7 @@ from types import MappingProxyType
 import numpy as np
 from gymnasium import spaces
 
+from transport_env.arrays import namespace
 from transport_env.config import MAX_TARGET_SPEED, TransportConfig
 
 OBS_FIELDS: tuple[str, ...] = (
@@ -86,7 +87,21 @@ def build_observations(
 
     The measured fields are shaped (..., N): one team, or a batch of teams with leading
     dims (``target_speed`` then broadcasts against (..., N), e.g. shaped (K, 1)). Noise
-    (``noise_scale > 0``, one team only) is drawn from ``rng`` by ``sensor_noise``."""
+    (``noise_scale > 0``, one team only) is drawn from ``rng`` by ``sensor_noise``.
+    Torch tensors give a float32 tensor on their device (noise is then the caller's: it is
+    drawn on the host, from each copy's own generator)."""
+    xp = namespace(heading_rel)
+    if xp is not np:
+        if noise_scale > 0.0:
+            raise ValueError("build_observations draws no noise for torch tensors; add sensor_noise first")
+        target = xp.as_tensor(target_speed, dtype=heading_rel.dtype, device=heading_rel.device)
+        fields = {"cos_heading": xp.cos(heading_rel), "sin_heading": xp.sin(heading_rel),
+                  "yaw_rate": yaw_rate, "forward_speed": forward_speed, "arm_angle": arm_angle,
+                  "arm_rate": arm_rate, "target_speed": xp.broadcast_to(target, heading_rel.shape)}
+        obs = xp.stack([fields[name].to(heading_rel.dtype) for name in OBS_FIELDS], axis=-1)
+        low = xp.as_tensor(space.low, device=obs.device).to(obs.dtype)
+        high = xp.as_tensor(space.high, device=obs.device).to(obs.dtype)
+        return xp.minimum(xp.maximum(obs, low), high).to(xp.float32)
     if noise_scale > 0.0:
         noise = sensor_noise(rng, heading_rel.shape[-1], noise_scale)
         heading_rel = heading_rel + noise[0]

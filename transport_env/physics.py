@@ -12,6 +12,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from transport_env.arrays import amax, namespace
 from transport_env.config import TransportConfig
 from transport_env.layout import Layout
 from transport_env.scene import GRASP_HINGE_SPAN, build_model, yaw_quat
@@ -265,9 +266,10 @@ class TransportPhysics:
 
     def proprioception_of(self, xmat: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> Proprioception:
         """``proprioception`` read from arrays shaped like MjData's fields with any leading
-        batch dims (``mujoco.batch`` binds them (K, ...)); each entry is then (..., N)."""
+        batch dims (``mujoco.batch`` binds them (K, ...)); each entry is then (..., N).
+        numpy arrays or torch tensors (``transport_env.arrays``)."""
         r = xmat[..., self.core_body, :]
-        heading = np.arctan2(r[..., 3], r[..., 0])
+        heading = namespace(r).arctan2(r[..., 3], r[..., 0])
         v = qvel[..., self._root_lin_idx]
         w_local = qvel[..., self._root_ang_idx]
         forward = v[..., 0] * r[..., 0] + v[..., 1] * r[..., 3] + v[..., 2] * r[..., 6]
@@ -317,9 +319,10 @@ class TransportPhysics:
     def payload_drop_of(self, xpos: np.ndarray, initial_height=None) -> np.ndarray:
         """``payload_drop`` from an xpos array with any leading batch dims
         (``initial_height``: this config's grasp height, or one per leading index)."""
+        xp = namespace(xpos)
         if not self.grasp_enabled:
-            return np.zeros(xpos.shape[:-2])
-        start = self.payload_initial_height if initial_height is None else np.asarray(initial_height)
+            return xp.zeros(xpos.shape[:-2])
+        start = self.payload_initial_height if initial_height is None else xp.asarray(initial_height)
         return start - xpos[..., self.payload_body, 2]
 
     def payload_angular_velocity(self) -> np.ndarray:
@@ -338,17 +341,18 @@ class TransportPhysics:
     def payload_motion_of(self, xmat: np.ndarray, qvel: np.ndarray, xpos: np.ndarray,
                           xipos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``payload_motion`` from MjData-shaped arrays with any leading batch dims:
-        ((..., 3), (..., 3))."""
+        ((..., 3), (..., 3)); numpy arrays or torch tensors."""
+        xp = namespace(xmat)
         r = xmat[..., self.payload_body, :]
         dof = self.payload_dof
         w_local = qvel[..., dof + 3 : dof + 6]
         # R w_local and v + w x r written out: np.cross and small matmuls cost more than
         # the rest of a step's reward, and the same sums serve one team and a batch.
-        w = np.stack([r[..., 3 * i] * w_local[..., 0] + r[..., 3 * i + 1] * w_local[..., 1]
+        w = xp.stack([r[..., 3 * i] * w_local[..., 0] + r[..., 3 * i + 1] * w_local[..., 1]
                       + r[..., 3 * i + 2] * w_local[..., 2] for i in range(3)], axis=-1)
         v = qvel[..., dof : dof + 3]
         arm = xipos[..., self.payload_body, :] - xpos[..., self.payload_body, :]
-        v_com = np.stack([
+        v_com = xp.stack([
             v[..., 0] + w[..., 1] * arm[..., 2] - w[..., 2] * arm[..., 1],
             v[..., 1] + w[..., 2] * arm[..., 0] - w[..., 0] * arm[..., 2],
             v[..., 2] + w[..., 0] * arm[..., 1] - w[..., 1] * arm[..., 0],
@@ -400,11 +404,13 @@ class TransportPhysics:
         height in [``low``, ``high``] (``extent``, default this model's), that is
         ``- |(R20, R21)| reach + min(R22 low, R22 high)``. The pose comes from the free
         joint's qpos, the state the collision check sees (MjData's ``xpos``/``xmat`` are a
-        substep behind after ``mj_step``). NaN gives True."""
+        substep behind after ``mj_step``). NaN gives True. numpy arrays (with a numpy
+        ``extent``) or torch tensors (with an ``extent`` of tensors)."""
+        xp = namespace(qpos)
         e = self.payload_extent if extent is None else extent
         pose = qpos[..., self.payload_qpos + 2 : self.payload_qpos + 7]
         # One state: Python floats (1 us against 15 for NumPy scalars on the serial hot path).
-        z0, w, x, y, z = pose.tolist() if pose.ndim == 1 else np.moveaxis(pose, -1, 0)
+        z0, w, x, y, z = pose.tolist() if pose.ndim == 1 else xp.moveaxis(pose, -1, 0)
         # The rotation's third row, written for an unnormalised quaternion (scaled by |q|^2);
         # min and hypot spelled with operators that serve floats and arrays alike.
         norm2 = w * w + x * x + y * y + z * z
@@ -412,7 +418,7 @@ class TransportPhysics:
         r22 = w * w - x * x - y * y + z * z
         lo, hi = r22 * e.low, r22 * e.high
         lowest = z0 + (0.5 * (lo + hi - abs(lo - hi)) - (r20 * r20 + r21 * r21) ** 0.5 * e.reach) / norm2
-        return np.logical_not(lowest > e.floor_gap)
+        return xp.logical_not(lowest > e.floor_gap)
 
     def payload_floor_contact_at(self, qpos: np.ndarray) -> bool:
         """Does MuJoCo's collision (``mj_kinematics`` + ``mj_collision``) find a contact
@@ -459,10 +465,11 @@ class TransportPhysics:
         or one per leading index); ``task.UNSTABLE_SPEED`` bounds it. A 3 cm wheel under a
         robot pirouetting about its grasp spins at 50 rad/s (1.5 m/s at the rim) through its
         floor contact: motion, not a blow-up."""
-        radius = self.config.robot.wheel_radius if wheel_radius is None else np.asarray(wheel_radius)
-        speed = np.abs(qvel)
-        rims = speed[..., self._wheel_dof_flat].max(axis=-1) * radius
-        return np.maximum(speed[..., self._not_wheel_dof].max(axis=-1), rims)
+        xp = namespace(qvel)
+        radius = self.config.robot.wheel_radius if wheel_radius is None else xp.asarray(wheel_radius)
+        speed = xp.abs(qvel)
+        rims = amax(speed[..., self._wheel_dof_flat], axis=-1) * radius
+        return xp.maximum(amax(speed[..., self._not_wheel_dof], axis=-1), rims)
 
     def is_finite(self) -> bool:
         d = self.data

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from transport_env.arrays import at_least, clip, namespace
 from transport_env.config import RewardWeights
 from transport_env.errors import ConfigError
 
@@ -94,46 +95,48 @@ def reward_terms(
         grasp_force = -w_g * max_i |F_i,xy| / (m_p g / N)     (``grasp_share``: (..., N),
                      each grasp's horizontal force over the even weight share; 0 without)
 
-    ``grasp_share`` is required when ``weights.grasp_force > 0``.
+    ``grasp_share`` is required when ``weights.grasp_force > 0``. Arrays are numpy or
+    torch (``transport_env.arrays``; torch: the targets and limits as tensors too).
     """
     v = motion.velocity
-    ux, uy = np.cos(target_heading), np.sin(target_heading)
+    xp = namespace(v)
+    ux, uy = xp.cos(target_heading), xp.sin(target_heading)
     along = v[..., 0] * ux + v[..., 1] * uy
     lateral = ux * v[..., 1] - uy * v[..., 0]
-    sigma = weights.speed_scale * np.maximum(target_speed, MIN_SPEED_SCALE)
+    sigma = weights.speed_scale * at_least(target_speed, MIN_SPEED_SCALE)
     # Without this weight a payload at rest has zero lateral velocity and collects the
     # whole direction term: a learner's best first policy would be to hold still.
-    slow = np.less(target_speed, MIN_SPEED_SCALE)
-    full = np.where(slow, 1.0, weights.progress_saturation * target_speed)
-    progress = np.where(slow, 1.0, np.minimum(np.maximum(along / full, 0.0), 1.0))
+    slow = xp.less(target_speed, MIN_SPEED_SCALE)
+    full = xp.where(slow, 1.0, weights.progress_saturation * target_speed)
+    progress = xp.where(slow, 1.0, clip(along / full, 0.0, 1.0))
     margin = weights.arm_margin
     # Means as sums over a known count: np.mean's wrapper costs more than the sum here.
     per_team = actions.shape[-1] * actions.shape[-2]
     # Chattering is free under the other terms: a policy can dither its torques at a
     # few Hz while the payload averages them out. This term prices it (off by default).
     if previous_actions is None:
-        rate = np.zeros(np.shape(along))
+        rate = xp.zeros_like(along)
     else:
-        rate = np.square(actions - previous_actions).sum(axis=(-2, -1)) / per_team
+        rate = xp.square(actions - previous_actions).sum(axis=(-2, -1)) / per_team
     if grasp_share is None:
         if np.any(weights.grasp_force):  # an array when copies of a batch differ in weights
             raise ConfigError("reward.grasp_force > 0 needs the grasp forces, which this caller "
                               "does not provide (the vector env cannot read them)")
-        squeeze = np.zeros(np.shape(along))
+        squeeze = xp.zeros_like(along)
     else:
         # Horizontal only: the vertical share is set by the layout, and a penalty the policy
         # cannot lower would only reward ending the episode early. At steady speed the
         # payload needs no horizontal force, so what remains is the team squeezing or
         # pulling it apart: internal force, which a decentralised team can learn to avoid.
         squeeze = grasp_share.max(axis=-1)
-    excess = np.minimum(np.maximum((np.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0), 1.0)
+    excess = clip((xp.abs(arm_angles) / arm_limit - margin) / (1.0 - margin), 0.0, 1.0)
     return {
-        "speed": weights.speed * np.exp(-np.square((along - target_speed) / sigma)),
-        "direction": weights.direction * np.exp(-np.square(lateral / sigma)) * progress,
-        "yaw_rate": -weights.yaw_rate * np.square(motion.yaw_rate),
-        "effort": -weights.effort * np.square(actions).sum(axis=(-2, -1)) / per_team,
+        "speed": weights.speed * xp.exp(-xp.square((along - target_speed) / sigma)),
+        "direction": weights.direction * xp.exp(-xp.square(lateral / sigma)) * progress,
+        "yaw_rate": -weights.yaw_rate * xp.square(motion.yaw_rate),
+        "effort": -weights.effort * xp.square(actions).sum(axis=(-2, -1)) / per_team,
         "action_rate": -weights.action_rate * rate,
-        "arm_limit": -weights.arm_limit * np.square(excess).sum(axis=-1) / excess.shape[-1],
+        "arm_limit": -weights.arm_limit * xp.square(excess).sum(axis=-1) / excess.shape[-1],
         "grasp_force": -weights.grasp_force * squeeze,
     }
 
@@ -159,13 +162,14 @@ def termination_code(
     ``1 +`` the reason's index in ``TERMINATION_REASONS``). Arguments are scalars or arrays of one shape (a
     batch of teams); ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when
     there is no payload. A NaN measurement can only come with ``finite`` False, and
-    ``unstable`` outranks the other reasons."""
-    unstable = np.logical_not(finite) | np.greater(new_bad_acc_warnings, 0) | np.logical_not(
-        np.less_equal(peak_speed, UNSTABLE_SPEED))
-    code = np.where(payload_grounded, _PAYLOAD_GROUNDED_CODE, 0)  # the lowest rank
-    code = np.where(np.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, code)
-    code = np.where(np.less(min_uprightness, tip_cos), _TIP_OVER_CODE, code)
-    return np.where(unstable, _UNSTABLE_CODE, code)
+    ``unstable`` outranks the other reasons. numpy, or torch tensors (all but the limits)."""
+    xp = namespace(finite, peak_speed)
+    unstable = xp.logical_not(finite) | xp.greater(new_bad_acc_warnings, 0) | xp.logical_not(
+        xp.less_equal(peak_speed, UNSTABLE_SPEED))
+    code = xp.where(payload_grounded, _PAYLOAD_GROUNDED_CODE, 0)  # the lowest rank
+    code = xp.where(xp.greater(payload_height_drop, payload_drop_limit), _PAYLOAD_DROP_CODE, code)
+    code = xp.where(xp.less(min_uprightness, tip_cos), _TIP_OVER_CODE, code)
+    return xp.where(unstable, _UNSTABLE_CODE, code)
 
 
 _TIP_OVER_CODE = TERMINATION_CODES[TIP_OVER]

@@ -48,6 +48,7 @@ try:
 except ImportError as exc:  # an optional extra
     raise ImportError("backend='warp' needs mujoco-warp: pip install 'transport-env[warp]'") from exc
 
+from transport_env.arrays import namespace
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_int_range
@@ -499,13 +500,16 @@ class WarpBatch(TransportBatch):
         return data
 
 
-def quat_to_mat(quat: np.ndarray, out: np.ndarray, rows: np.ndarray | None = None) -> None:
+def quat_to_mat(quat, out, rows: np.ndarray | None = None) -> None:
     """Rotation matrices (..., 9), row-major as MjData's ``xmat``, of quaternions (..., 4)
-    (w, x, y, z), into ``out`` (or its ``rows``). Normalised first, as ``mju_quat2Mat``
-    expects unit quaternions and mjw's integration leaves them within float32 rounding."""
-    q = quat / np.sqrt(np.square(quat).sum(axis=-1, keepdims=True))
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    m = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+    (w, x, y, z), into ``out`` (or its ``rows``); numpy arrays or torch tensors. Normalised
+    first, as ``mju_quat2Mat`` expects unit quaternions and mjw's integration leaves them
+    within float32 rounding."""
+    xp = namespace(quat)
+    w, x, y, z = xp.moveaxis(quat, -1, 0)
+    norm = xp.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    m = xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
                   2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
                   2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
     if rows is None:
