@@ -69,6 +69,62 @@ def test_the_warp_backend_passes_torchrls_env_check():
     assert torch.isfinite(td["next", "reward"]).all()
 
 
+def _eventful(seed: int):
+    """paper at N = 4, 0.3 s, with a limp motor, a mass change, a second leg and (odd
+    seeds) sensor noise: one payload, so every copy is a world of one mjw Data."""
+    return (
+        get_scenario("paper")
+        .config(seed)
+        .replace(
+            n_robots=4,
+            duration_s=0.3,
+            obs_noise=0.5 if seed % 2 else 0.0,
+            motor_failures=({"robot": 1, "time_s": 0.05},),
+            mass_change={"time_s": 0.1, "factor": 0.5},
+            schedule=(
+                {"start_s": 0.0, "target_speed": 0.2, "target_heading_deg": 30.0},
+                {"start_s": 0.12, "target_speed": 0.1, "target_heading_deg": 90.0},
+            ),
+        )
+    )
+
+
+def _replay(actions):
+    """A policy that plays ``actions`` (T, S, 3) in order (TorchRL reads a plain function's
+    parameter names as keys, so it takes the tensordict alone)."""
+    count = iter(range(len(actions)))
+
+    def policy(td):
+        return td.set("action", actions[next(count)])
+
+    return policy
+
+
+@pytest.mark.slow
+def test_the_task_on_the_device_gives_the_host_tasks_rollout():
+    """``device_task=True`` (the task's functions on torch tensors aliasing the mjw Data)
+    against the host path over 70 steps, two autoresets, events and noise: flags, codes
+    and rewards equal, observations within float32 rounding (measured 2.4e-7)."""
+    pytest.importorskip("mujoco_warp", reason="mujoco-warp is not installed (pip install -e '.[warp]')")
+    envs = [
+        TorchVectorEnv(_eventful, 4, 3, seed=1, backend="warp", warp_device="cpu", device_task=d)
+        for d in (False, True)
+    ]
+    check_env_specs(envs[1])
+    actions = torch.rand(70, 12, 3, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    runs = []
+    for env in envs:
+        env.set_seed(1)
+        runs.append(env.rollout(70, policy=_replay(actions), break_when_any_done=False))
+    host, device = runs
+    for key in (("next", "done"), ("next", "terminated"), ("next", "termination_code"), ("next", "reward")):
+        assert torch.equal(host[key], device[key]), key
+    assert int(host["next", "done"].sum()) == 2 * 12  # every robot ended twice
+    for key in ("observation", ("next", "observation")):
+        assert float((host[key] - device[key]).abs().max()) <= 4.8e-7, key
+    assert any(cfg.obs_noise > 0 for cfg in envs[1].batch.configs)
+
+
 def test_the_ppo_script_runs_torchrls_ppo_and_reports_each_iteration():
     out = subprocess.run(
         [

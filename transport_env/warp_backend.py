@@ -203,6 +203,9 @@ class WarpBatch(TransportBatch):
         self._keys: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._shared: dict[TransportConfig, TransportEnv] = {}
         self._moved = False  # a copy changed group since the last sync
+        # False: a caller computes the task on the device from the mjw arrays themselves, so
+        # the step leaves the host views (frames, gathers, GPU pulls) alone.
+        self.host_task = True
         self._changed: set[int] = set()  # copies whose shell edited its model (mass changes)
 
     # ------------------------------------------------------------------ shells
@@ -387,15 +390,26 @@ class WarpBatch(TransportBatch):
         if self._single:
             self._views = {name: first[name] for name in _ALIASED}
         else:
-            self._views = {name: np.zeros((k, *first[name].shape[1:]), first[name].dtype)
+            self._views = {name: self._buffer(name, (k, *first[name].shape[1:]), first[name].dtype)
                            for name in _ALIASED}
-        self._views["xmat"] = np.zeros((k, first["xquat"].shape[1], 9), first["xquat"].dtype)
+        self._views["xmat"] = self._buffer("xmat", (k, first["xquat"].shape[1], 9), first["xquat"].dtype)
         self._views["time"] = self._time
         self._views["bad_acc"] = self._bad
+        if not self.host_task:
+            return  # the task runs on the device (TorchVectorEnv(device_task=True)): no host views
         for g in groups:
             self._frames(g)
         if not self._single:
             self._gather()
+
+    def _buffer(self, name: str, shape: tuple, dtype) -> np.ndarray:
+        # Kept across refreshes (one after every step with a reset): at K = 32,768 the body
+        # frames alone are ~140 MB. Every row is rewritten before the step reads it.
+        buffers = self.__dict__.setdefault("_buffers", {})
+        buf = buffers.get(name)
+        if buf is None or buf.shape != shape or buf.dtype != dtype:
+            buf = buffers[name] = np.zeros(shape, dtype)
+        return buf
 
     def _frames(self, g: _Group) -> None:
         """The step's ``xmat`` rows of group g's copies, from mjw's body quaternions."""
@@ -453,7 +467,8 @@ class WarpBatch(TransportBatch):
                 g.data.overflow.zero_()
             for _ in range(skip):  # mj_step's float64 clock
                 self._time[g.copies] += dt
-            self._frames(g)
+            if self.host_task:
+                self._frames(g)
 
         return [lambda g=g: job(g) for g in self._active]
 
