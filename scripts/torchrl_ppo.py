@@ -48,7 +48,9 @@ class Args:
     device: str | None = "cpu"
     """Warp device of the physics (backend "warp")."""
     torch_device: str = "cpu"
-    """Device of the networks and the tensors."""
+    """Device of the networks and the tensors (with ``device_task``, the physics' device)."""
+    device_task: bool = False
+    """Compute the task on the physics' device (``TorchVectorEnv(device_task=True)``)."""
     duration_s: float = 2.0
     """Episode length, s."""
     iterations: int = 20
@@ -71,6 +73,9 @@ class Args:
 def parse(argv=None) -> Args:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     for name, field in Args.__dataclass_fields__.items():
+        if isinstance(field.default, bool):
+            p.add_argument(f"--{name.replace('_', '-')}", action="store_true")
+            continue
         kind = {int: int, float: float}.get(type(field.default), str)
         p.add_argument(f"--{name.replace('_', '-')}", type=kind, default=field.default)
     values = vars(p.parse_args(argv))
@@ -89,7 +94,7 @@ def main(argv=None) -> int:
         return base.config(seed).replace(duration_s=args.duration_s)
 
     env = TorchVectorEnv(short, args.robots, args.envs, seed=args.seed, backend=args.backend,
-                         warp_device=args.device, device=args.torch_device)
+                         warp_device=args.device, device=args.torch_device, device_task=args.device_task)
     obs_dim = env.observation_spec["observation"].shape[-1]
     act_dim = env.action_spec.shape[-1]
     dev = torch.device(args.torch_device)
