@@ -162,7 +162,7 @@ def termination_code(
     ``1 +`` the reason's index in ``TERMINATION_REASONS``). Arguments are scalars or arrays of one shape (a
     batch of teams); ``tip_cos`` is cos(tip_angle); ``payload_drop_limit`` is inf when
     there is no payload. A NaN measurement can only come with ``finite`` False, and
-    ``unstable`` outranks the other reasons. numpy, or torch tensors (all but the limits)."""
+    ``unstable`` outranks the other reasons. numpy, or torch tensors (the limits may stay numbers)."""
     xp = namespace(finite, peak_speed)
     unstable = xp.logical_not(finite) | xp.greater(new_bad_acc_warnings, 0) | xp.logical_not(
         xp.less_equal(peak_speed, UNSTABLE_SPEED))
