@@ -15,7 +15,7 @@ def test_readme_starts_with_the_install_and_test_commands():
     assert first.strip().endswith("transport demo")
     assert "pip install torch==2.13.0" in second and second.strip().endswith("pytest")
     # torch's CPU build must come before the extra that depends on torch
-    assert second.index("torch==2.13.0") < second.index(".[dev,train,clients]")
+    assert second.index("torch==2.13.0") < second.index(".[dev,train,clients,warp]")
 
 
 def test_ci_runs_exactly_the_readme_test_command():
