@@ -116,6 +116,11 @@ def test_events_fire_by_step_count_whatever_the_accumulated_time(drift_s):
         assert np.all(data_ctrl[env.physics.actuators[0]] == 1.0)
 
 
+def test_event_steps_are_the_first_step_at_or_after_the_time():
+    assert [event_step(t, 0.01) for t in (0.0, 0.05, 0.051, 25.0, 30.0, math.inf)] == [0, 5, 6, 2500, 3000,
+                                                                                       math.inf]
+
+
 @pytest.mark.slow
 def test_events_fire_at_their_control_step_where_the_accumulated_time_has_drifted():
     """A motor failure and a schedule leg at 384.408 s fire at control step 42,712,

@@ -59,14 +59,19 @@ EVENT_STEP_TOLERANCE = 1e-6
 rounding error above the whole step (25 / 0.01 = 2500.0000000000005 in some cases)."""
 
 
-def event_step(time_s: float, control_dt: float) -> int:
+def event_step(time_s: float, control_dt: float) -> int | float:
     """The control step at which an event at ``time_s`` (a motor failure, a mass change, a
     schedule leg) fires: the first whose start time is at or after ``time_s``,
     ``ceil(time_s / control_dt - EVENT_STEP_TOLERANCE)``, as in transport_v2. A failure or
     mass change applies to the step taken after that many steps; a leg is the target from
     the observation after that many steps on. Step counts, not MuJoCo's accumulated
-    ``data.time``, which drifts (-3.3e-8 s at 2,000 s with 2 ms steps)."""
+    ``data.time``, which drifts (-3.3e-8 s at 2,000 s with 2 ms steps). An event at
+    ``inf`` (never) comes at step ``inf``, above every step count."""
+    if math.isinf(time_s):
+        return math.inf
     return math.ceil(time_s / control_dt - EVENT_STEP_TOLERANCE)
+
+
 _TIME = valid(check_range, 0.0, MAX_TIME_S)
 _FINITE = valid(check_finite)
 _NON_NEGATIVE = valid(check_range, 0.0, math.inf)
@@ -298,7 +303,7 @@ class TransportConfig:
         """A config whose target follows ``legs`` (Segments or dicts)."""
         return cls(**schedule_fields(legs), **fields)
 
-    def event_step(self, time_s: float) -> int:
+    def event_step(self, time_s: float) -> int | float:
         """The control step of an event at ``time_s`` (module ``event_step``)."""
         return event_step(time_s, self.control_dt)
 
