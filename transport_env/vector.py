@@ -548,6 +548,13 @@ class TransportBatch:
             self._sync_models()
         return act
 
+    def _update_targets(self) -> None:
+        """Each copy's target after its ``steps`` (the leg in force, by ``config.event_step``)."""
+        legs = (self._leg_start <= self.steps[:, None]).sum(axis=1) - 1
+        rows = np.arange(self.num_envs)
+        self.target_speed = self._leg_speed[rows, legs]
+        self.target_heading = self._leg_heading[rows, legs]
+
     def _finish(self, act: np.ndarray):
         """Everything after the physics: observations, rewards, ends, autoresets."""
         if not self._single:
@@ -556,10 +563,7 @@ class TransportBatch:
         k, n = self.num_envs, self.n
         phys = self.physics
         self.steps += 1
-        legs = (self._leg_start <= self.steps[:, None]).sum(axis=1) - 1
-        rows = np.arange(k)
-        self.target_speed = self._leg_speed[rows, legs]
-        self.target_heading = self._leg_heading[rows, legs]
+        self._update_targets()
         bad_acc = v["bad_acc"].astype(np.int64)
         qpos, qvel = v["qpos"], v["qvel"]
         finite = np.isfinite(qpos.sum(axis=1)) & np.isfinite(qvel.sum(axis=1)) & ~self._failed_sims

@@ -34,7 +34,6 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from transport_env import task
-from transport_env.config import EVENT_TIME_TOLERANCE_S
 from transport_env.env import ACTION_FIELDS
 from transport_env.errors import ConfigError, check_int_range
 from transport_env.observation import OBS_FIELDS, build_observations, sensor_noise
@@ -182,10 +181,7 @@ class TorchVectorEnv(EnvBase):
         t = self._device_state()
         act_t = self._as(act)
         b.steps += 1
-        time_now = b._time
-        legs = (b._leg_start <= time_now[:, None] + EVENT_TIME_TOLERANCE_S).sum(axis=1) - 1
-        rows = np.arange(k)
-        b.target_speed, b.target_heading = b._leg_speed[rows, legs], b._leg_heading[rows, legs]
+        b._update_targets()
         new_bad = self._as(b._bad - b._bad_acc)
         b._bad_acc = b._bad.copy()
         phys = b.physics
