@@ -73,7 +73,9 @@ def test_the_core_imports_neither_the_benchmark_nor_baselines_nor_agents():
     loads nothing of transport_env.benchmark, baselines or agents. A fresh interpreter,
     since this one has imported them all."""
     core = sorted(p.stem for p in (ROOT / "transport_env").glob("*.py") if p.stem not in ("__init__", "cli"))
-    assert {"env", "vector", "config", "policy"} <= set(core)
+    assert {"env", "vector", "config", "policy", "warp_backend"} <= set(core)
+    if importlib.util.find_spec("mujoco_warp") is None:  # the warp extra (not in RLlib's venv)
+        core.remove("warp_backend")
     code = ("import sys\n"
             f"for name in {core!r}: __import__('transport_env.' + name)\n"
             "import transport_env.wrappers\n"
