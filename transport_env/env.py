@@ -628,9 +628,8 @@ class TransportEnv(ParallelEnv):
         share = None
         if self.config.reward.grasp_force:
             # Read only when asked for: the constraint rows cost a few us per robot.
-            weight = self.model.body_mass[self.physics.payload_body] * -self.model.opt.gravity[2]
-            even_share = weight / self.config.n_robots
-            share = np.linalg.norm(self.physics.grasp_forces()[:, :2], axis=-1) / even_share
+            share = (np.linalg.norm(self.physics.grasp_forces()[:, :2], axis=-1)
+                     / self.physics.payload_weight_share())
         terms = task.reward_terms(
             motion, self._target_speed, self._target_heading, act, arm_angles,
             self._arm_limit, self.config.reward, previous_actions=self._last_act, grasp_share=share,

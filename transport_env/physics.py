@@ -88,9 +88,6 @@ class TransportPhysics:
         self.wheel_dof = m.jnt_dofadr[self.wheel_joint]
         self.wheel_qpos = m.jnt_qposadr[self.wheel_joint]
         self.wheel_body = m.jnt_bodyid[self.wheel_joint]
-        self._wheel_of_geom = np.full(m.ngeom, -1)
-        for k, name in enumerate(name for pair in wheel_names for name in pair):
-            self._wheel_of_geom[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = k
         self.rolling_resistance = float(config.robot.wheel_rolling_resistance)
         # C_rr * r: the moment per newton of wheel load. Flat index arrays: this runs every
         # physics step.
@@ -378,6 +375,12 @@ class TransportPhysics:
         scene's ``CONSTRAINT_FORCE_SENSOR`` makes every step run; it equals the sum of the
         connects' ``efc_force`` rows to the last bit (``tests/test_carrying.py``)."""
         return self.grasp_forces_of(self.data.cfrc_ext)
+
+    def payload_weight_share(self) -> float:
+        """The payload's weight over N, N, at its mass now (a mass change edits it): the even
+        share the grasp-force reward term scales by."""
+        m = self.model
+        return m.body_mass[self.payload_body] * -m.opt.gravity[2] / self.n
 
     def grasp_forces_of(self, cfrc_ext: np.ndarray) -> np.ndarray:
         """``grasp_forces`` from a ``cfrc_ext`` array with any leading batch dims: (..., N, 3)."""

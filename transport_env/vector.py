@@ -367,14 +367,8 @@ class TransportBatch:
         if config.grasp_enabled:
             for field, value in zip(self._extent, physics.payload_extent, strict=True):
                 field[k] = value  # each copy's payload shape
-            self._even_share[k] = self._payload_share(shell)
+            self._even_share[k] = physics.payload_weight_share()
         return shell
-
-    @staticmethod
-    def _payload_share(shell: TransportEnv) -> float:
-        """The payload's weight over N, as the serial env's reward reads it."""
-        model = shell.model
-        return model.body_mass[shell.physics.payload_body] * -model.opt.gravity[2] / shell.config.n_robots
 
     def _check_source(self, scenario) -> None:
         """Refuse now, rather than at the first reset, a scenario that draws no episode of
@@ -542,7 +536,7 @@ class TransportBatch:
         if changing.any():
             for c in np.flatnonzero(changing):
                 self.shells[c]._set_payload_mass_factor(float(self._mass_factor[c]))
-                self._even_share[c] = self._payload_share(self.shells[c])
+                self._even_share[c] = self.shells[c].physics.payload_weight_share()
                 self._model_changed(int(c))
             self._mass_pending &= ~changing
             self._sync_models()
