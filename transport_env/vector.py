@@ -161,6 +161,17 @@ def _numbers(actions, shape: tuple[int, ...], copy: bool = False) -> np.ndarray:
                           f"got {type(actions).__name__}: {exc}") from None
 
 
+def hold_unstable(obs, last_obs, terms: dict, unstable):
+    """The team reward, after the serial env's rule for a step that ends ``unstable``: those
+    copies repeat their last observation (``obs`` edited in place) and get no reward term.
+    numpy arrays or torch tensors, (K, ...) over copies."""
+    if bool(unstable.any()):
+        obs[unstable] = last_obs[unstable]
+        for value in terms.values():
+            value[unstable] = 0.0
+    return task.sum_terms(terms)
+
+
 def _layout_key(model: mujoco.MjModel) -> tuple[int, ...]:
     # What MjData's layout depends on that differs between the payloads of one N.
     return tuple(int(getattr(model, name)) for name in ("nq", "nv", "nu", "nbody", "ngeom", "nsite",
@@ -596,11 +607,7 @@ class TransportBatch:
         terms = task.reward_terms(task.PayloadMotion(vel[:, :2], omega[:, 2]), self.target_speed,
                                   self.target_heading, act, arm, self._arm_limit, self._weights_all,
                                   previous_actions=previous, grasp_share=share)
-        if unstable.any():
-            obs[unstable] = self._last_obs[unstable]
-            for value in terms.values():
-                value[unstable] = 0.0
-        reward = task.sum_terms(terms)
+        reward = hold_unstable(obs, self._last_obs, terms, unstable)
         self._last_act = act
         self._first[:] = False
         self._last_obs = obs

@@ -38,7 +38,7 @@ from transport_env.env import ACTION_FIELDS
 from transport_env.errors import ConfigError, check_int_range
 from transport_env.observation import OBS_FIELDS, build_observations, sensor_noise
 from transport_env.physics import PayloadExtent
-from transport_env.vector import TransportBatch
+from transport_env.vector import TransportBatch, hold_unstable
 
 _UNSTABLE = task.TERMINATION_CODES[task.UNSTABLE]
 
@@ -217,11 +217,7 @@ class TorchVectorEnv(EnvBase):
         motion = task.PayloadMotion(vel[:, :2], omega[:, 2])
         terms = task.reward_terms(motion, target_speed, target_heading, act_t, arm, self._as(b._arm_limit),
                                   self._weights(), previous_actions=previous)
-        if bool(unstable.any()):
-            obs[unstable] = self._last_obs_t[unstable]
-            for value in terms.values():
-                value[unstable] = 0.0
-        reward = task.sum_terms(terms)
+        reward = hold_unstable(obs, self._last_obs_t, terms, unstable)
         self._last_act = act_t
         b._first[:] = False
         terminated = code > 0
