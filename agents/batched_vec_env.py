@@ -6,8 +6,10 @@ Slots. Every robot of every env copy is one VecEnv slot; all slots share one pol
 keep one N each (``transport_env.vector.assign_copies`` splits them over the N of
 ``ConfigSource.n_range`` in proportion to the scenario's draws), so
 ``num_envs = sum_k N_k``, every sample is a real robot and nothing is padded. Each slot
-observes a ``Box(7,)`` (9 with ``memory``) and acts with ``Box(-1, 1, (3,))``. All
-copies step in one process on ``mujoco.batch`` threads; there are no workers and no pipes.
+observes a ``Box(7,)`` (9 with ``memory``; then, with ``critic``, the centralised critic's
+``agents.critic_features.CRITIC_FIELDS``, which only the value network reads) and acts
+with ``Box(-1, 1, (3,))``. All copies step in one process on ``mujoco.batch`` threads;
+there are no workers and no pipes.
 
 Episode ends. All robots of a copy end together. On that step each of its slots' info
 has ``terminal_observation`` (its last observation; the returned one is already the next
@@ -39,11 +41,15 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from agents.config_source import ConfigSource
+from agents.critic_features import CRITIC_FIELDS, INTERNAL_FORCE_SCALE_N, critic_features, internal_forces
 from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, obs_dim
+from agents.residual import RESIDUAL_FIELDS, ResidualSpec, law_controller, same_law
+from transport_env.errors import ConfigError
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
 from transport_env.vector import TransportVectorEnv, assign_copies
 
@@ -59,21 +65,40 @@ class BatchedVecEnv(VecEnv):
             duration.
         memory: append each robot's velocity-error integrals (``agents.memory``).
         nthread: ``mujoco.batch`` threads (default: the available cores).
+        critic: append each robot's view of the team's global state
+            (``agents.critic_features``), for a centralised critic.
+        residual: the slots act as residuals on the adaptive law (``agents.residual``):
+            one controller runs every slot, its actions are appended to the actor's input
+            (after the memory), and a slot's action is its correction.
+        internal_force_weight: a training-only reward term, minus this weight times the
+            team's internal force (``critic_features.internal_forces``, over
+            ``INTERNAL_FORCE_SCALE_N``) each step; logged as ``internal_force``.
+
+    A slot's input is, in order: the env's observation, the memory, the law's action,
+    the critic's features; ``actor_dim`` counts all but the last.
     """
 
     def __init__(self, source: ConfigSource, n_copies: int, seed: int = 0, stagger: bool = True,
-                 memory: MemorySpec | None = None, nthread: int | None = None):
+                 memory: MemorySpec | None = None, nthread: int | None = None, critic: bool = False,
+                 residual: ResidualSpec | None = None, internal_force_weight: float = 0.0):
         copies = assign_copies(source, n_copies)
         lo, hi = source.n_range
         copies = {n: c for n, c in copies.items() if lo <= n <= hi}
         self.venv = TransportVectorEnv(source, copies=copies, seed=seed, nthread=nthread, stagger=stagger)
+        self.critic = bool(critic)
+        self.internal_force_weight = float(internal_force_weight)
+        self.venv.track_team_state = self.critic or self.internal_force_weight > 0.0
+        self.residual = residual
         self.source = source
         self.n_copies = self.venv.n_copies
         self.max_robots = max(copies)
         self.memory_spec = memory
-        self.obs_dim = obs_dim(memory)
+        self.actor_dim = obs_dim(memory) + (len(RESIDUAL_FIELDS) if residual is not None else 0)
+        self.obs_dim = self.actor_dim + (len(CRITIC_FIELDS) if self.critic else 0)
         slots = self.venv.num_envs
         self.memory = None if memory is None else VelocityErrorMemory(memory, slots)
+        self._law = None  # the residual's controller, built at reset from the first config
+        self._law_actions = np.zeros((slots, len(RESIDUAL_FIELDS)))
         self._slot_copy = self.venv.slot_copy
         first = np.concatenate([[0], np.cumsum(np.bincount(self._slot_copy))[:-1]])
         self._first_slot = first  # (K,) first slot of each copy
@@ -82,7 +107,8 @@ class BatchedVecEnv(VecEnv):
         self._pending_seed: int | None = seed
         self._return = np.zeros(self.n_copies)
         self._length = np.zeros(self.n_copies, dtype=np.int64)
-        self._terms = {name: np.zeros(self.n_copies) for name in REWARD_TERMS}
+        names = REWARD_TERMS + (("internal_force",) if self.internal_force_weight > 0.0 else ())
+        self._terms = {name: np.zeros(self.n_copies) for name in names}
         self.agent_steps = 0
         self.slot_steps = 0
         self.step_wall_s = 0.0
@@ -90,6 +116,11 @@ class BatchedVecEnv(VecEnv):
         self._start_time = time.perf_counter()
         self._actions: np.ndarray | None = None
         space = memory_space(self.venv.single_observation_space, memory)
+        for extra, bound in ((len(RESIDUAL_FIELDS) if residual is not None else 0, 1.0),
+                             (len(CRITIC_FIELDS) if self.critic else 0, np.inf)):
+            wide = np.full(extra, bound, dtype=np.float32)
+            space = spaces.Box(np.concatenate([space.low, -wide]), np.concatenate([space.high, wide]),
+                               dtype=np.float32)
         super().__init__(slots, space, self.venv.single_action_space)
 
     # ------------------------------------------------------------------ VecEnv API
@@ -101,60 +132,114 @@ class BatchedVecEnv(VecEnv):
 
     def reset(self) -> VecEnvObs:
         start = time.perf_counter()
-        obs, _ = self.venv.reset(seed=self._pending_seed)
+        raw, _ = self.venv.reset(seed=self._pending_seed)
         self.physics_s += time.perf_counter() - start
-        self._check_memory_dt()
+        self._check_episodes()
         self._pending_seed = None
         self._return[:] = 0.0
         self._length[:] = 0
         for value in self._terms.values():
             value[:] = 0.0
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        obs = raw
         if self.memory is not None:
             self.memory.reset(self.num_envs)
-            obs = self.memory.augment(obs)
-        return obs
+            obs = self.memory.augment(raw)
+        if self.residual is not None:
+            self._law.reset()
+            self._law_actions = self._law.act_rows(raw)
+            obs = np.concatenate([obs, self._law_actions.astype(np.float32)], axis=1)
+        return self._with_critic(obs, raw, self.venv.team_state() if self.critic else None)
+
+    def _with_critic(self, obs: np.ndarray, raw: np.ndarray, team: dict | None) -> np.ndarray:
+        """``obs`` with the critic's features appended (``critic`` only)."""
+        if not self.critic:
+            return obs
+        return np.concatenate([obs, critic_features(team, raw, self._slot_copy)], axis=1)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._step_started = time.perf_counter()
-        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        if self.residual is not None:
+            actions = self.residual.combine(self._law_actions, actions).astype(np.float32)
+        self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
         start = time.perf_counter()
-        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        raw, reward, terminated, truncated, info = self.venv.step(self._actions)
         self.physics_s += time.perf_counter() - start
         done = terminated | truncated
+        slots = np.flatnonzero(done)
+        final = info.get("final_obs")
+        team = self.venv.team_state() if self.venv.track_team_state else None
+        if self.internal_force_weight > 0.0:
+            # The step's force: for the copies that ended, their final state's.
+            ended = info["final_team_state"] if slots.size else team
+            force = internal_forces(team, self._slot_copy)
+            if slots.size:
+                force[slots] = internal_forces(ended, self._slot_copy)[slots]
+            # A blown-up copy's forces may be NaN; its step earns nothing anyway.
+            penalty = -self.internal_force_weight * np.nan_to_num(force) / INTERNAL_FORCE_SCALE_N
+            reward = reward + penalty
+            self._terms["internal_force"] += penalty[self._first_slot]
         first = self._first_slot
-        team_reward = reward[first]
-        self._return += team_reward
+        self._return += reward[first]
         self._length += 1
         for name in REWARD_TERMS:
             self._terms[name] += info["reward_terms"][name][first]
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        if done.any():
-            self._check_memory_dt()  # the new episodes' configs
-            final = info["final_obs"]
-            slots = np.flatnonzero(done)
-            if self.memory is not None:
+        if slots.size:
+            self._check_episodes()  # the new episodes' configs
+        # The actor's input, part by part, for every slot (obs) and for the ended slots'
+        # last observation (terminal).
+        obs, terminal = raw, (final[slots] if slots.size else None)
+        if self.memory is not None:
+            if slots.size:
                 live = np.flatnonzero(~done)
-                out = np.empty((self.num_envs, self.obs_dim), dtype=np.float32)
-                out[live] = self.memory.augment(obs[live], live)
+                out = np.empty((self.num_envs, obs_dim(self.memory_spec)), dtype=np.float32)
+                out[live] = self.memory.augment(raw[live], live)
                 terminal = self.memory.augment(final[slots], slots)
                 self.memory.state[slots] = 0.0
-                out[slots] = self.memory.augment(obs[slots], slots)
+                out[slots] = self.memory.augment(raw[slots], slots)
                 obs = out
             else:
-                terminal = final[slots]
+                obs = self.memory.augment(raw)
+        if self.residual is not None:
+            if slots.size:
+                at_end = self._law.act_rows(final[slots], slots)
+                terminal = np.concatenate([terminal, at_end.astype(np.float32)], axis=1)
+                self._law.forget(slots)  # their next act_rows starts the new episode afresh
+            self._law_actions = self._law.act_rows(raw)
+            obs = np.concatenate([obs, self._law_actions.astype(np.float32)], axis=1)
+        obs = self._with_critic(obs, raw, team)
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if slots.size:
+            if self.critic:
+                ended = critic_features(info["final_team_state"], final, self._slot_copy)[slots]
+                terminal = np.concatenate([terminal, ended], axis=1)
             for j, s in enumerate(slots):
                 infos[s] = {"terminal_observation": terminal[j],
                             "TimeLimit.truncated": bool(truncated[s] and not terminated[s])}
             self._episode_infos(infos, np.flatnonzero(done[first]), info)
-        elif self.memory is not None:
-            obs = self.memory.augment(obs)
         self.agent_steps += self.num_envs
         self.slot_steps += self.num_envs
         self.step_wall_s += time.perf_counter() - self._step_started
         return obs, reward.astype(np.float32), done, infos
+
+    def _check_episodes(self) -> None:
+        """Refuse episodes that the memory or the residual's controller cannot serve."""
+        self._check_memory_dt()
+        if self.residual is None:
+            return
+        configs = [config for group in self.venv.groups for config in group.configs]
+        if self._law is None:
+            self._law = law_controller(configs[0])
+            self._law_config = configs[0]
+        for config in configs:
+            if not same_law(config, self._law_config):
+                raise ConfigError("residual: every training episode must have the same robot design "
+                                  "and control_dt (one adaptive controller runs every slot); "
+                                  f"got {config.robot} at {config.control_dt} s against "
+                                  f"{self._law_config.robot} at {self._law_config.control_dt} s")
 
     def _check_memory_dt(self) -> None:
         """The memory integrates at its spec's ``control_dt``: refuse an episode that steps

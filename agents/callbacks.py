@@ -14,7 +14,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.batched_vec_env import BatchedVecEnv
-from agents.ppo_policy import PPOPolicy
+from agents.residual import acting_policy
 from transport_env.benchmark.evaluation import EpisodeResult, evaluate, summary
 from transport_env.config import TransportConfig
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
@@ -87,6 +87,8 @@ class EvaluationCallback(BaseCallback):
         self._last_eval_at = -1
 
     def _on_training_start(self) -> None:
+        self._started = time.perf_counter()
+        self._eval_before = self.timers.eval_s
         if self.reference is not None:
             self._evaluate_reference()
         if self.num_timesteps == 0:
@@ -121,7 +123,7 @@ class EvaluationCallback(BaseCallback):
     def _evaluate(self) -> None:
         start = time.perf_counter()
         model = self.model
-        results = evaluate(lambda env: PPOPolicy(model), self.episodes)
+        results = evaluate(lambda env: acting_policy(model, env), self.episodes)
         self.timers.eval_s += time.perf_counter() - start
         self.last_summary = summary(results)
         self._append("ppo", results, self.last_summary)
@@ -143,7 +145,11 @@ class EvaluationCallback(BaseCallback):
                      if ref else ""))
 
     def _append(self, policy: str, results: list[EpisodeResult], summary: dict[str, float]) -> None:
+        # Wall time of this launch's training so far, evaluation excluded (a resumed run
+        # starts at 0 again): what "time to threshold" counts.
+        train_wall = time.perf_counter() - self._started - (self.timers.eval_s - self._eval_before)
         row = {"timesteps": int(self.num_timesteps), "policy": policy, "summary": summary,
+               "train_wall_s": round(train_wall, 3),
                "episodes": [r.metrics.as_dict() for r in results]}
         with self.log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")

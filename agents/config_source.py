@@ -18,7 +18,8 @@ import numpy as np
 
 from transport_env.benchmark.scenarios import Scenario, get_scenario, random_config
 from transport_env.config import MAX_ROBOTS, MAX_TARGET_SPEED, MIN_ROBOTS, RewardWeights, TransportConfig
-from transport_env.errors import ConfigError, check_above, check_positive
+from transport_env.errors import ConfigError, check_above, check_positive, check_range
+from transport_env.robot import MAX_ROLLING_RESISTANCE
 from transport_env.vector import episode_seed  # noqa: F401 (re-exported: the one definition)
 
 RANDOM = "random"
@@ -28,6 +29,9 @@ suites' payload randomisation with a chosen N range)."""
 TARGET_SPEED_STREAM = 7
 """Second entropy word of the target-speed draw's generator: a stream of its own, so that
 drawing the speed leaves every draw of the scenario itself unchanged."""
+
+ROLLING_STREAM = 11
+"""Second entropy word of the rolling-resistance draw's generator (as ``TARGET_SPEED_STREAM``)."""
 
 
 @functools.cache
@@ -53,6 +57,9 @@ class ConfigSource:
         target_speed_range: (low, high) m/s: every episode's target speed drawn uniformly
             from it (within (0, 0.5]), seeded by the episode seed (None: the scenario's own; the random
             scenarios all use 0.2 m/s). Not for scenarios with a schedule of legs.
+        rolling_resistance: (share, max C_rr): that share of the episodes gets wheels with
+            a rolling-resistance coefficient drawn uniformly from (0, max C_rr], seeded by
+            the episode seed (None: the scenario's own wheels). ``mass-change`` uses 0.1.
     """
 
     scenario: str = RANDOM
@@ -60,6 +67,7 @@ class ConfigSource:
     duration_s: float | None = 20.0
     reward: tuple[tuple[str, float], ...] = ()
     target_speed_range: tuple[float, float] | None = None
+    rolling_resistance: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         allowed = (f"n_range (transport train --robots MIN-MAX) must be two integers with "
@@ -98,6 +106,15 @@ class ConfigSource:
             if self.scenario != RANDOM and _scenario(self.scenario).config(0).schedule:
                 self._refuse_schedule()  # here, not at the first episode's draw
 
+        if self.rolling_resistance is not None:
+            if not isinstance(self.rolling_resistance, (tuple, list)) or len(self.rolling_resistance) != 2:
+                raise ConfigError(f"rolling_resistance must be (share, max C_rr), got "
+                                  f"{self.rolling_resistance!r}")
+            share = check_range("rolling_resistance share", self.rolling_resistance[0], 0.0, 1.0)
+            top = check_range("rolling_resistance max C_rr", self.rolling_resistance[1], 0.0,
+                              MAX_ROLLING_RESISTANCE)
+            object.__setattr__(self, "rolling_resistance", (share, top))
+
     def _refuse_schedule(self) -> None:
         raise ConfigError(f"target_speed_range cannot apply to {self.scenario!r}: its episodes "
                           "follow a schedule of legs")
@@ -125,4 +142,11 @@ class ConfigSource:
             # A stream of its own, so the draw leaves the scenario's own draws unchanged.
             speed = np.random.default_rng([seed, TARGET_SPEED_STREAM]).uniform(*self.target_speed_range)
             config = config.replace(target_speed=float(speed))
+        if self.rolling_resistance is not None:
+            share, top = self.rolling_resistance
+            rng = np.random.default_rng([seed, ROLLING_STREAM])
+            if rng.uniform() < share:
+                c_rr = top * (1.0 - rng.uniform())  # in (0, top]
+                robot = dataclasses.replace(config.robot, wheel_rolling_resistance=c_rr)
+                config = config.replace(robot=robot)
         return config.replace(reward=self._weights(config.reward)) if self.reward else config

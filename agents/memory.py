@@ -1,10 +1,10 @@
 """Agent-side memory: integrals of a robot's own velocity error, appended to its observation.
 
 The env's observation is the present only, so a policy that reads it has no integral
-action: a steady bias that depends on the layout (docs/training.md, lesson 3)
-cannot be removed by a function of the present. The adaptive
-controller removes it because its parameter estimates integrate its errors. This module
-gives a learned policy the same kind of state, built from nothing but the robot's own
+action: a steady bias that depends on the layout cannot be removed by a function of the
+present (docs/training.md, "Why the recipe is what it is"). The adaptive controller
+removes it because its parameter estimates integrate its errors. This module gives a
+learned policy the same kind of state, built from nothing but the robot's own
 observations, so it still sees exactly what an RL agent sees.
 
 Each robot's core moves with the payload once the team is in steady transport, so its own
@@ -15,13 +15,16 @@ is the payload's. Its errors, relative to the target speed, are
     e_lateral =  forward_speed * sin(heading) / v_ref,      v_ref = max(target_speed, V_REF_MIN)
 
 (for a puller, heading ~ pi and forward_speed ~ -v, so ``e_along`` is the same). The two
-memory fields are their integrals, in seconds, with two standard anti-windup measures: a
-sample counts only while both errors are inside ``band`` (start-up and turns, where the
-core does not move with the payload, are skipped), and the integral is clipped to
-``+-limit``. It may also leak, with time constant ``time_constant_s``; ``None`` makes it
-a pure integral. Only a pure integral gives zero steady error: a policy that settles
-with a leaky integral ``I`` holds the error ``I / time_constant_s`` (docs/training.md,
-lesson 4).
+memory fields are their integrals, in seconds, clipped to ``+-limit`` (anti-windup). A
+sample outside ``band`` (start-up and turns, where the core does not move with the
+payload) adds what ``MemorySpec.outside_band`` says: ``"clip"`` (the default) its errors
+clipped to ``+-band``, so the integral always knows the sign of a standing error and keeps
+pulling against it; ``"hold"`` (the models of v0-v2) nothing while either error is
+outside, which latches: a policy that settles just outside the band keeps whatever
+integral it had (docs/training.md, "The latch"). It may also leak, with time constant
+``time_constant_s``; ``None`` makes it a pure integral. Only a pure integral gives zero
+steady error: a policy that settles with a leaky integral ``I`` holds the error
+``I / time_constant_s`` (docs/training.md, "Why the recipe is what it is").
 
 ``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
 and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in
@@ -44,6 +47,9 @@ from transport_env.observation import OBS_FIELDS, OBS_INDEX
 MEMORY_FIELDS = ("along_error_integral", "lateral_error_integral")
 """Names of the fields appended after ``OBS_FIELDS``, in order."""
 
+OUTSIDE_BAND = ("clip", "hold")
+"""What a sample outside the band adds (``MemorySpec.outside_band``)."""
+
 V_REF_MIN = 0.05
 """m/s: the errors are relative to the target speed, but not to one near zero."""
 
@@ -55,20 +61,21 @@ class MemorySpec:
     Attributes:
         time_constant_s: leak time constant, s, long against the ~3 s settling time so
             that the integral holds a bias rather than tracking the present; None: no
-            leak (a pure integral, anti-windup by ``band`` and ``limit`` alone). A pure
-            integral can latch: once the error leaves the band, integration stops and the
-            state holds whatever it had (``docs/training.md`` shows a fine-tune that
-            latched that way).
-        band: relative error beyond which a sample is not integrated (0.1: 10% of the
+            leak (a pure integral, anti-windup by ``band`` and ``limit`` alone).
+        band: relative error beyond which a sample is clipped or skipped (0.1: 10% of the
             target speed, or 5.7 deg of direction).
         limit: clip of each integral, s.
         control_dt: integration step, s (the env's control period).
+        outside_band: ``"clip"``: a sample outside the band adds its errors clipped to
+            ``+-band``; ``"hold"``: while either error is outside the band the sample adds
+            nothing (v0-v2 models, which record no such field, load as ``"hold"``).
     """
 
     time_constant_s: float | None = 20.0
     band: float = 0.1
     limit: float = 2.0
     control_dt: float = 0.01
+    outside_band: str = "clip"
 
     def __post_init__(self) -> None:
         if self.time_constant_s is not None:
@@ -79,6 +86,9 @@ class MemorySpec:
                                   f"leak, got {self.time_constant_s!r}") from None
         for name in ("band", "limit", "control_dt"):
             check_positive(f"memory.{name}", getattr(self, name))
+        if self.outside_band not in OUTSIDE_BAND:
+            raise ConfigError(f"memory.outside_band must be one of {OUTSIDE_BAND}, got "
+                              f"{self.outside_band!r}")
 
     def check_control_dt(self, control_dt: float) -> None:
         """The integrals are sums of samples ``control_dt`` apart: refuse an env that
@@ -93,7 +103,8 @@ class MemorySpec:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MemorySpec:
         check_fields("memory", data, cls)
-        return cls(**data)
+        # A spec saved before the field existed integrated nothing outside the band.
+        return cls(**{"outside_band": "hold", **data})
 
 
 def recorded_memory(policy_kwargs: dict[str, Any]) -> MemorySpec | None:
@@ -143,9 +154,13 @@ class VelocityErrorMemory:
         float32, shape (n, 7 + 2). With ``rows``, ``obs`` holds those robots only, and only
         their integrals advance."""
         e = self.errors(obs)
-        inside = np.all(np.abs(e) < self.spec.band, axis=1, keepdims=True)
+        band = self.spec.band
+        if self.spec.outside_band == "clip":
+            sample = np.clip(e, -band, band)
+        else:
+            sample = np.where(np.all(np.abs(e) < band, axis=1, keepdims=True), e, 0.0)
         state = self.state if rows is None else self.state[rows]
-        state = self._decay * state + np.where(inside, e * self.spec.control_dt, 0.0)
+        state = self._decay * state + sample * self.spec.control_dt
         np.clip(state, -self.spec.limit, self.spec.limit, out=state)
         if rows is None:
             self.state = state

@@ -6,6 +6,8 @@ observations into one batch and makes one deterministic ``predict`` call. The
 observation is local and fixed-size, so a model trained at one N runs at any other. A
 model trained with memory (``agents.memory``; its policy kwargs carry the ``MemorySpec``)
 gets each robot's velocity-error integrals appended, built here exactly as in training.
+A model trained with the team critic (``agents.networks.TeamCriticPolicy``) takes the
+critic's columns after those; its actor never reads them, so they are passed as zeros.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3 import PPO
 
+from agents.critic_features import CRITIC_FIELDS
 from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, recorded_memory
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
@@ -81,12 +84,20 @@ def model_memory(model: PPO) -> MemorySpec | None:
     return recorded_memory(model.policy_kwargs)
 
 
+def critic_columns(model: PPO) -> int:
+    """How many critic-only columns follow a model's observation and memory (0 unless it
+    was trained with ``critic: team``)."""
+    team = model.policy_kwargs.get("features_extractor_kwargs", {}).get("critic", False)
+    return len(CRITIC_FIELDS) if team else 0
+
+
 class PPOPolicy:
     """Deterministic actions of a shared SB3 PPO policy for every agent."""
 
     def __init__(self, model: PPO):
         self.model = model
         self.memory_spec = model_memory(model)
+        self.critic_columns = critic_columns(model)
         self._memory: VelocityErrorMemory | None = None
         self._memory_agents: list[str] = []  # the agent of each row of _memory.state
 
@@ -95,9 +106,13 @@ class PPOPolicy:
         if path is None:
             path = DEFAULT_MODEL
         model = load_model(path)
+        if model.policy_kwargs.get("features_extractor_kwargs", {}).get("residual") is not None:
+            raise ConfigError(f"ppo: {path} is a residual model (its actions correct the adaptive "
+                              "controller's); load it with residual:PATH")
         policy = cls(model)
         agent = env.possible_agents[0]
         expected = memory_space(env.observation_space(agent), policy.memory_spec).shape
+        expected = (expected[0] + policy.critic_columns,)
         if model.observation_space.shape != expected:
             raise ConfigError(f"ppo model {path!r} takes observations of shape "
                               f"{model.observation_space.shape}, the env gives {expected}")
@@ -110,11 +125,18 @@ class PPOPolicy:
         self._memory = None
         self._memory_agents = []
 
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def act(self, observations: dict[str, np.ndarray],
+            extra: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Every agent's action; ``extra`` (one row per agent) is appended to the input after
+        the memory (``agents.residual`` passes the adaptive law's actions)."""
         agents = list(observations)
         batch = np.stack([observations[a] for a in agents]).astype(np.float32, copy=False)
         if self.memory_spec is not None:
             batch = self._augment(agents, batch)
+        if extra is not None:
+            batch = np.concatenate([batch, np.asarray(extra, dtype=np.float32)], axis=1)
+        if self.critic_columns:  # read by the value network only, which acting never runs
+            batch = np.concatenate([batch, np.zeros((len(agents), self.critic_columns), np.float32)], axis=1)
         # predict clips to the action space, as the env would.
         actions, _ = self.model.predict(batch, deterministic=True)
         actions = actions.astype(np.float32, copy=False)

@@ -29,8 +29,9 @@ Timesteps are agent steps (the shared module's lifetime step count): RLlib does 
 one robot's control step counts once, where SB3's timesteps also count padded slots.
 Batches are counted in env steps: RLlib 2.60's ``count_steps_by="agent_steps"`` breaks
 when N varies (a robot index absent from a sample reports NaN steps).
-Not supported here: ``memory``, ``init_from``, ``target_kl``, ``log_std_init`` other than
-RLlib's own initialisation (the settings are checked in ``check_supported``).
+Not supported here: ``memory``, ``init_from``, ``target_kl``, ``critic``, ``residual_alpha``,
+``internal_force_weight``, ``rolling_resistance``, and ``log_std_init`` other than RLlib's own
+initialisation (the settings are checked in ``check_supported``).
 
 Resume (``resume=CHECKPOINT``) restores the learner (weights, optimiser), the env runners'
 modules and RLlib's metrics, whose lifetime counters carry the timestep count on; see
@@ -102,7 +103,8 @@ def policy_mapping(agent_id, episode, **kwargs) -> str:
 def check_supported(cfg: TrainConfig) -> None:
     """Refuse the ``TrainConfig`` settings the RLlib engine does not implement."""
     default = TrainConfig()
-    for name in ("memory", "init_from", "target_kl", "log_std_init"):
+    for name in ("memory", "init_from", "target_kl", "log_std_init", "critic", "residual_alpha",
+                 "internal_force_weight", "rolling_resistance"):
         if getattr(cfg, name) != getattr(default, name):
             raise ConfigError(f"{name}={getattr(cfg, name)!r} is not supported by --engine rllib "
                               f"(leave it at {getattr(default, name)!r}, or use the SB3 engine)")
@@ -440,7 +442,7 @@ def _restored_timesteps(algo) -> int:
 
 
 def run_from_cli(args, cfg: TrainConfig) -> int:
-    """``transport train --engine rllib`` with a ``TrainConfig`` built by ``agents.train``."""
+    """``transport train --engine rllib`` with a ``TrainConfig`` built by ``agents.train.config_from_cli``."""
     settings = RLlibSettings(num_env_runners=args.num_env_runners, envs_per_runner=args.envs_per_runner,
                              num_learners=args.num_learners or 0, address=args.address)
     if args.smoke:

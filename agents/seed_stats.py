@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 from rliable import library as rly
+from rliable import metrics
 
 from transport_env.benchmark.report import REPORT_SUITES
 from transport_env.errors import ConfigError
@@ -94,35 +95,57 @@ def _interval(scores: np.ndarray, statistic, seed: int) -> Interval:
     return Interval(float(point["x"][0]), float(bounds["x"][0, 0]), float(bounds["x"][1, 0]))
 
 
+COLUMNS = ("converged", "speed_error_rel", "internal_force_N", "max_grasp_force_xy_N")
+"""The ``results.csv`` columns the table reads."""
+
+
 def suite_table(rows: dict[str, dict[int, dict[str, str]]], groups: dict[str, list[str]]) -> str:
-    lines = ["| policy | seeds | episodes | success | median speed error | median peak grasp force (N) "
-             "| median mean grasp force (N) |", "|---|---|---|---|---|---|---|"]
+    """Per policy: success (mean and IQM), speed error (median and IQM), the steady
+    internal force and the peak horizontal grasp force (medians), each with its interval."""
+    lines = ["| policy | seeds | episodes | success (mean) | success (IQM) | speed error (median) "
+             "| speed error (IQM) | internal force (N, median) | peak horizontal grasp force (N, median) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, specs in groups.items():
-        success = score_matrix(rows, specs, "converged")
-        error = score_matrix(rows, specs, "speed_error_rel")
-        peak = score_matrix(rows, specs, "max_grasp_force_N")
-        mean = score_matrix(rows, specs, "mean_grasp_force_N")
+        if not any(spec in rows for spec in specs):  # a group not run on this suite
+            continue
+        success, error, internal, peak = (score_matrix(rows, specs, c) for c in COLUMNS)
+        # 3 significant digits: converged errors are 1e-5-1e-3, which a fixed number of
+        # decimals would print as equal.
         lines.append(f"| {name} | {len(specs)} | {success.shape[1]} | "
                      f"{interval(success, np.mean).format('{:.0%}')} | "
-                     # 3 significant digits: converged errors are 1e-5-1e-3, which a fixed
-                     # number of decimals would print as equal.
+                     f"{interval(success, iqm).format('{:.0%}')} | "
                      f"{interval(error, np.median).format('{:.3g}%', scale=100.0)} | "
-                     f"{interval(peak, np.median).format('{:.2f}')} | "
-                     f"{interval(mean, np.median).format('{:.2f}')} |")
+                     f"{interval(error, iqm).format('{:.3g}%', scale=100.0)} | "
+                     f"{interval(internal, np.median).format('{:.2f}')} | "
+                     f"{interval(peak, np.median).format('{:.2f}')} |")
     return "\n".join(lines) + "\n"
 
 
-def seed_report(report: Path, groups: dict[str, list[str]]) -> str:
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean over every run (rliable's ``aggregate_iqm``)."""
+    return float(metrics.aggregate_iqm(scores))
+
+
+def seed_report(reports: list[Path], groups: dict[str, list[str]]) -> str:
+    """One table per suite, from the ``results.csv`` of that suite in every report folder
+    (one folder may hold all the policies, or each folder some of them)."""
     order = {suite.folder: i for i, suite in enumerate(REPORT_SUITES)}
-    suites = sorted((p.parent for p in report.glob("*/results.csv")),
-                    key=lambda folder: (order.get(folder.name, len(order)), folder.name))
-    if not suites:
-        raise ConfigError(f"{report}: no <suite>/results.csv here; run transport report first")
-    parts = [f"Per suite: mean success and median speed error and grasp forces across "
-             f"seeds x episodes, with {CONFIDENCE:.0%} stratified-bootstrap confidence intervals "
-             f"(rliable, {BOOTSTRAP_REPS} resamples), from `{report}`.\n"]
-    for folder in suites:
-        parts.append(f"### {folder.name}\n\n" + suite_table(read_suite(folder / "results.csv"), groups))
+    folders = sorted({p.parent.name for report in reports for p in report.glob("*/results.csv")},
+                     key=lambda name: (order.get(name, len(order)), name))
+    if not folders:
+        names = ", ".join(map(str, reports))
+        raise ConfigError(f"{names}: no <suite>/results.csv here; run transport report first")
+    where = ", ".join(f"`{r}`" for r in reports)
+    parts = [f"Per suite: success, speed error and grasp forces across seeds x episodes, with "
+             f"{CONFIDENCE:.0%} stratified-bootstrap confidence intervals (rliable, {BOOTSTRAP_REPS} "
+             f"resamples), from {where}.\n"]
+    for name in folders:
+        rows: dict[str, dict[int, dict[str, str]]] = {}
+        for report in reports:
+            if (report / name / "results.csv").is_file():
+                for policy, by_seed in read_suite(report / name / "results.csv").items():
+                    rows.setdefault(policy, {}).update(by_seed)
+        parts.append(f"### {name}\n\n" + suite_table(rows, groups))
     return "\n".join(parts)
 
 
@@ -135,13 +158,13 @@ def parse_group(text: str) -> tuple[str, list[str]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.seed_stats", description=__doc__.split("\n")[0])
-    parser.add_argument("report", type=Path, help="a transport report folder")
+    parser.add_argument("reports", type=Path, nargs="+", help="transport report folders")
     parser.add_argument("--group", action="append", required=True, help="NAME=SPEC[,SPEC...]: the "
                         "policy specs (as in results.csv) of one policy's training seeds")
     parser.add_argument("--out", type=Path, help="write the markdown here (default: print it)")
     args = parser.parse_args(argv)
     groups = dict(parse_group(g) for g in args.group)
-    text = seed_report(args.report, groups)
+    text = seed_report(args.reports, groups)
     if args.out:
         args.out.write_text(text)
     else:

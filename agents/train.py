@@ -47,12 +47,16 @@ from agents.callbacks import (
     Timers,
 )
 from agents.config_source import RANDOM, ConfigSource
-from agents.memory import MemorySpec, recorded_memory
-from agents.networks import ScaledObservation
+from agents.memory import OUTSIDE_BAND, MemorySpec, obs_dim, recorded_memory
+from agents.networks import ScaledObservation, TeamCriticPolicy
 from agents.ppo_policy import check_model_zip
+from agents.residual import RESIDUAL_FIELDS, ResidualSpec
 from transport_env.benchmark.scenarios import get_scenario
 from transport_env.config import TransportConfig
 from transport_env.errors import ConfigError, check_fields, check_int_range, check_range, coerce_fields
+
+CRITICS = ("local", "team")
+"""What the value network reads (``TrainConfig.critic``)."""
 
 REMOVED_FIELDS = {
     "vec_env": "transport train always runs the batched adapter, agents.batched_vec_env",
@@ -83,6 +87,9 @@ class TrainConfig:
         target_speed_range: (low, high) m/s, each training episode's target speed drawn
             uniformly from it (None: the scenario's, 0.2 m/s for ``"random"``); see
             ``ConfigSource``.
+        rolling_resistance: (share, max C_rr): that share of the training episodes rolls
+            on wheels with rolling resistance drawn up to max C_rr (None: none beyond the
+            scenario's); see ``ConfigSource``.
         n_envs: env copies, every one in this process on ``mujoco.batch``
             (``agents.batched_vec_env``): ``sum_k N_k`` slots, no padding.
         nthread: ``mujoco.batch`` threads (None: the available cores).
@@ -99,6 +106,19 @@ class TrainConfig:
         memory_time_constant_s: the integrals' leak time constant, s; None: no leak, a
             pure integral, the only kind that drives a steady error to zero
             (``MemorySpec.time_constant_s``).
+        memory_outside_band: what a sample outside the memory's band adds, ``"clip"``
+            (its errors clipped to the band) or ``"hold"`` (nothing: the v0-v2 memory,
+            which latches; ``MemorySpec.outside_band``).
+        critic: ``"local"``: the value network reads what the actor reads (the robot's
+            observation and memory); ``"team"``: it also reads the team's global state
+            (``agents.critic_features``, ``agents.networks.TeamCriticPolicy``), a
+            centralised critic. The actor, and so ``ppo`` at execution, reads the robot's
+            own input either way.
+        residual_alpha: train a residual on the adaptive law (``agents.residual``) whose
+            corrections are at most this (None: a plain policy); the model then acts as
+            ``residual:PATH``.
+        internal_force_weight: weight of the training-only reward term on the team's
+            internal force (``agents.batched_vec_env``); 0: none.
         init_from: a saved model whose weights start a new run (not a resume: fresh
             optimiser, timesteps from 0). Its networks may read fewer inputs than this
             run's (a memoryless model starting a run with memory): the new inputs' first-
@@ -122,6 +142,7 @@ class TrainConfig:
     duration_s: float | None = 20.0
     reward: tuple[tuple[str, float], ...] = (("speed_scale", 1.0),)
     target_speed_range: tuple[float, float] | None = None
+    rolling_resistance: tuple[float, float] | None = None
     n_envs: int = 16
     nthread: int | None = None
     learning_rate: float = 3e-4
@@ -140,6 +161,10 @@ class TrainConfig:
     reward_scale: float | None = None
     memory: bool = False
     memory_time_constant_s: float | None = 20.0
+    memory_outside_band: str = "clip"
+    critic: str = "local"
+    residual_alpha: float | None = None
+    internal_force_weight: float = 0.0
     init_from: str | None = None
     total_timesteps: int = 50_000_000
     seed: int = 0
@@ -157,15 +182,24 @@ class TrainConfig:
     def __post_init__(self) -> None:
         # Every field's type first (tuples from JSON lists); reward (pairs or a dict) and
         # target_speed_range are checked by the ConfigSource below, with their own messages.
-        coerce_fields(self, skip=("reward", "target_speed_range"))
+        coerce_fields(self, skip=("reward", "target_speed_range", "rolling_resistance"))
         source = self.source()  # validates the environment fields
         object.__setattr__(self, "reward", source.reward)  # as sorted pairs
         object.__setattr__(self, "target_speed_range", source.target_speed_range)
+        object.__setattr__(self, "rolling_resistance", source.rolling_resistance)
         try:
             MemorySpec(time_constant_s=self.memory_time_constant_s)
         except ConfigError:
             raise ConfigError(f"memory_time_constant_s must be finite and > 0, or null for no leak, "
                               f"got {self.memory_time_constant_s!r}") from None
+        if self.residual_alpha is not None:
+            ResidualSpec(self.residual_alpha)
+        check_range("internal_force_weight", self.internal_force_weight, 0.0, math.inf)
+        if self.critic not in CRITICS:
+            raise ConfigError(f"critic must be one of {CRITICS}, got {self.critic!r}")
+        if self.memory_outside_band not in OUTSIDE_BAND:
+            raise ConfigError(f"memory_outside_band must be one of {OUTSIDE_BAND}, got "
+                              f"{self.memory_outside_band!r}")
         if not self.memory and self.memory_time_constant_s != MemorySpec().time_constant_s:
             # A recipe that asks for a leak-free memory but forgot memory: true would
             # otherwise train a memoryless model without a word.
@@ -203,11 +237,22 @@ class TrainConfig:
     # ------------------------------------------------------------------ derived
     def source(self) -> ConfigSource:
         return ConfigSource(self.scenario, self.n_range, self.duration_s, self.reward,
-                            self.target_speed_range)
+                            self.target_speed_range, self.rolling_resistance)
 
     @property
     def memory_spec(self) -> MemorySpec | None:
-        return MemorySpec(time_constant_s=self.memory_time_constant_s) if self.memory else None
+        if not self.memory:
+            return None
+        return MemorySpec(time_constant_s=self.memory_time_constant_s, outside_band=self.memory_outside_band)
+
+    @property
+    def residual_spec(self) -> ResidualSpec | None:
+        return None if self.residual_alpha is None else ResidualSpec(self.residual_alpha)
+
+    @property
+    def actor_dim(self) -> int:
+        """Width of the actor's input: observation, memory, the law's action (residual)."""
+        return obs_dim(self.memory_spec) + (len(RESIDUAL_FIELDS) if self.residual_alpha is not None else 0)
 
     @property
     def effective_reward_scale(self) -> float:
@@ -279,7 +324,9 @@ def derived_seed(seed: int, timesteps: int) -> int:
 
 
 def make_vec_env(cfg: TrainConfig, seed: int) -> BatchedVecEnv:
-    venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread)
+    venv = BatchedVecEnv(cfg.source(), cfg.n_envs, seed=seed, memory=cfg.memory_spec, nthread=cfg.nthread,
+                         critic=cfg.critic == "team", residual=cfg.residual_spec,
+                         internal_force_weight=cfg.internal_force_weight)
     if (cfg.n_steps * venv.num_envs) % cfg.batch_size:
         print(f"note: batch_size={cfg.batch_size} does not divide the rollout of n_steps * slots = "
               f"{cfg.n_steps} * {venv.num_envs}; the last minibatch of each epoch is smaller")
@@ -287,16 +334,20 @@ def make_vec_env(cfg: TrainConfig, seed: int) -> BatchedVecEnv:
 
 
 def make_model(cfg: TrainConfig, env, tb_dir: Path) -> PPO:
+    team = cfg.critic == "team"
     policy_kwargs = {
         "features_extractor_class": ScaledObservation,
-        "features_extractor_kwargs": {"memory": None if cfg.memory_spec is None
-                                      else cfg.memory_spec.to_dict()},
+        "features_extractor_kwargs": {
+            "memory": None if cfg.memory_spec is None else cfg.memory_spec.to_dict(), "critic": team,
+            "residual": None if cfg.residual_spec is None else cfg.residual_spec.to_dict()},
         "net_arch": {"pi": list(cfg.net_arch), "vf": list(cfg.net_arch)},
         "activation_fn": th.nn.Tanh,
         "log_std_init": cfg.log_std_init,
     }
+    if team:
+        policy_kwargs["actor_dim"] = cfg.actor_dim
     return PPO(
-        "MlpPolicy", env, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
+        TeamCriticPolicy if team else "MlpPolicy", env, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps,
         batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
         clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef,
         max_grad_norm=cfg.max_grad_norm, target_kl=cfg.target_kl, policy_kwargs=policy_kwargs,
@@ -471,8 +522,8 @@ def _parse_range(text: str) -> tuple[int, int]:
         raise ConfigError(f"--robots must look like 2-8 or 4, got {text!r}") from None
 
 
-def run_from_cli(args) -> int:
-    """``transport train``: a TrainConfig from --config (or the defaults), the flags over it."""
+def config_from_cli(args) -> TrainConfig:
+    """``transport train``'s TrainConfig: --config (or the defaults), the flags over it."""
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     overrides = {"out_dir": args.out, "total_timesteps": args.timesteps, "seed": args.seed,
                  "scenario": args.scenario, "n_envs": args.envs,
@@ -482,13 +533,11 @@ def run_from_cli(args) -> int:
         cfg = cfg.smoke()
         if args.out is None:  # a second smoke run must not find the first one's checkpoints
             cfg = cfg.replace(out_dir=tempfile.mkdtemp(prefix="transport-smoke-"))
-    if getattr(args, "engine", "sb3") == "rllib":
-        try:
-            from agents.rllib_train import run_from_cli as run_rllib
-        except ImportError as exc:
-            raise ConfigError(f"--engine rllib needs the rllib extra (pip install -e '.[rllib]', in "
-                              f"its own venv: ray pins gymnasium 1.2.2): {exc}") from exc
-        return run_rllib(args, cfg)
+    return cfg
+
+
+def run_from_cli(args, cfg: TrainConfig) -> int:
+    """``transport train`` (``--engine sb3``) with the TrainConfig of ``config_from_cli``."""
     result = train(cfg, resume=args.resume)
     print(f"wrote {result.model_path} at {result.num_timesteps} timesteps")
     return 0

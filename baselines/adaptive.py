@@ -53,7 +53,7 @@ Backward manoeuvre (footnote 1; docs/design.md trap 4). A robot whose first obse
   ratio * (pi - |theta0|)`` stays inside the arm range less a margin; otherwise it is a
   pusher. ``"paper"`` makes every robot facing away a puller. It keeps arms further from
   their limits; on v1's hinge grasp the paper rule left arms on their stops in more
-  ``robust`` episodes (docs/v1.md, section 6).
+  ``robust`` episodes (CHANGELOG.md, transport_v1).
 
 Additions to the paper's law, each a documented switch (defaults in brackets; what each
 is worth, measured, is in docs/controller.md):

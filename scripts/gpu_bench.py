@@ -11,7 +11,7 @@ reason in its row. Each row runs ``transport_env.benchmark.bench._WarpBench``: t
 vector env's step against raw ``mjw.step`` on the same mjw Model, in chunks of
 ``--chunk`` control steps from the same state with the same random controls.
 
-Output (``docs/gpu.md`` documents it): ``{"schema": "gpu_bench/1", "device", "device_name",
+Output (``docs/gpu.md`` quotes a run): ``{"schema": "gpu_bench/1", "device", "device_name",
 "versions": {...}, "budget_s", "elapsed_s", "argv", "rows": [...]}``, one row per (N, K):
 ``n_robots``, ``num_envs``, ``setup_s`` (build and first reset of K copies),
 ``first_step_s`` (kernel compile on a cold cache, CUDA graph capture),

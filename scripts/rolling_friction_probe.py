@@ -13,7 +13,7 @@ speed is steady (5 s). Its rolling drag is what the motors push beyond the visco
   friction ``C_rr r`` (torsional 0, ``priority`` 1 so the wheel's coefficients are used),
   and no explicit moment.
 
-docs/env.md ("Rolling resistance") has the table this prints.
+docs/env.md ("Rolling resistance") quotes the range of the table this prints.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Issue 12, Done 1, as a table: zero action for 60 s, 0.8 kg, random layouts, N = 2, 3,
-4, 8, seeds 0-5 (docs/v1.md). The same measurement as ``tests/test_carrying.py``.
+4, 8, seeds 0-5 (the transport_v1 entry of CHANGELOG.md). The same measurement as ``tests/test_carrying.py``.
 Run: ``PYTHONPATH=. python scripts/v1_carrying_table.py``."""
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """Probe of the v1 hinge grasp: two robots hold a 0.8 kg disk (radius 0.5 m) at the ends
 of a chord ``d`` from its centre of mass, zero action for 60 s. Prints a markdown table
-per physics setting (docs/v1.md). Run: ``PYTHONPATH=. python scripts/v1_grasp_probe.py``.
+per physics setting (the transport_v1 entry of CHANGELOG.md).
+Run: ``PYTHONPATH=. python scripts/v1_grasp_probe.py``.
 """
 
 from __future__ import annotations

@@ -239,3 +239,26 @@ def test_target_speed_range_draws_each_episode_s_speed_from_its_seed_alone():
             ConfigSource(target_speed_range=bad)
     with pytest.raises(ConfigError, match="schedule of legs"):
         ConfigSource("waypoints", n_range=(8, 8), target_speed_range=(0.1, 0.3))(0)
+
+
+def test_rolling_resistance_draws_a_share_of_episodes_from_their_seed_alone():
+    plain = ConfigSource(n_range=(2, 8))
+    rolling = ConfigSource(n_range=(2, 8), rolling_resistance=[0.25, 0.1])
+    assert rolling.rolling_resistance == (0.25, 0.1)
+    c_rr = []
+    for seed in range(200):
+        config = rolling(seed)
+        value = config.robot.wheel_rolling_resistance
+        assert config.replace(robot=plain(seed).robot) == plain(seed)  # the rest as before
+        assert rolling(seed).robot.wheel_rolling_resistance == value  # reproducible
+        c_rr.append(value)
+    c_rr = np.array(c_rr)
+    rolled = c_rr[c_rr > 0]
+    assert 0.15 < rolled.size / c_rr.size < 0.35  # a quarter, give or take the draw
+    assert rolled.max() <= 0.1 and rolled.min() < 0.03
+    assert ConfigSource(n_range=(2, 8), rolling_resistance=(0.0, 0.1))(3) == plain(3)
+    for bad, match in (((1.5, 0.1), r"rolling_resistance share must be in \[0.0, 1.0\]"),
+                       ((0.2, 0.5), r"rolling_resistance max C_rr must be in \[0.0, 0.2\]"),
+                       ((0.2,), r"must be \(share, max C_rr\)")):
+        with pytest.raises(ConfigError, match=match):
+            ConfigSource(rolling_resistance=bad)

@@ -1,6 +1,7 @@
-"""The README stays short, every relative link in it and in docs/ resolves, docs/env.md
-is the page docs/gen_env_md.py writes from the TransportEnv docstring today, and the
-physics sweep's table in docs/performance.md is the one its record prints."""
+"""The README and the docs stay within their word limits, every relative link in them and
+in CHANGELOG.md resolves (to a file, and to a heading where it names one), docs/env.md is
+the page docs/gen_env_md.py writes from the TransportEnv docstring today, and the physics
+sweep's table in docs/performance.md is the one its record prints."""
 
 import importlib.util
 import os
@@ -10,37 +11,93 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", ROOT / "agents" / "models" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+DOCS = sorted((ROOT / "docs").glob("*.md"))
+PAGES = [ROOT / "README.md", ROOT / "CHANGELOG.md", ROOT / "agents" / "models" / "README.md", *DOCS]
 README_WORD_LIMIT = 2000
+DOCS_PAGE_WORD_LIMIT = 2000
+DOCS_TOTAL_WORD_LIMIT = 12000
+
+
+def _words(path: Path) -> int:
+    return len(path.read_text().split())  # as `wc -w` counts: runs of non-whitespace
 
 
 def test_readme_has_at_most_2000_words():
-    words = len((ROOT / "README.md").read_text().split())
+    words = _words(ROOT / "README.md")
     assert words <= README_WORD_LIMIT, f"README.md has {words} words; move detail to docs/"
 
 
-def _relative_links(markdown: str) -> list[str]:
-    # [text](target) and ![alt](target), without the code spans and blocks around them
+def test_docs_pages_stay_within_their_word_limits():
+    """A reference, not a notebook: at most 2,000 words a page, 12,000 in docs/ in all."""
+    counts = {page.name: _words(page) for page in DOCS}
+    assert len(counts) >= 10
+    too_long = {name: n for name, n in counts.items() if n > DOCS_PAGE_WORD_LIMIT}
+    assert not too_long, f"docs pages over {DOCS_PAGE_WORD_LIMIT} words: {too_long}"
+    total = sum(counts.values())
+    assert total <= DOCS_TOTAL_WORD_LIMIT, f"docs/ has {total} words: {counts}"
+
+
+def _without_code(markdown: str) -> str:
     text = re.sub(r"```.*?```", "", markdown, flags=re.S)
-    text = re.sub(r"`[^`\n]*`", "", text)
-    targets = re.findall(r"\]\(([^)\s]+)\)", text)
-    return [t for t in targets if not re.match(r"^[a-z]+:", t) and not t.startswith("#")]
+    return re.sub(r"`[^`\n]*`", "", text)
 
 
-def test_every_relative_link_in_readme_and_docs_resolves():
+def _relative_links(markdown: str) -> list[str]:
+    # [text](target) and ![alt](target), without the code spans and blocks around them;
+    # a bare "#anchor" is a link into the page itself
+    targets = re.findall(r"\]\(([^)\s]+)\)", _without_code(markdown))
+    return [t for t in targets if not re.match(r"^[a-z]+:", t)]
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor for a heading: its text (a link's text, not its target) lowercased,
+    every character but letters, digits, _, - and spaces dropped, spaces turned into -."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading.strip()).lower()
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def _anchors(markdown: str) -> set[str]:
+    """The anchors of a page's headings; a repeated slug gets -1, -2, ... as on GitHub."""
+    anchors, seen = set(), {}
+    outside_code = re.sub(r"```.*?```", "", markdown, flags=re.S)
+    for heading in re.findall(r"^#{1,6} +(.+?) *#*$", outside_code, flags=re.M):
+        slug = _slug(heading)
+        anchors.add(slug if slug not in seen else f"{slug}-{seen[slug]}")
+        seen[slug] = seen.get(slug, 0) + 1
+    return anchors
+
+
+def _broken_links(page: Path) -> list[str]:
     broken = []
-    checked = 0
-    for page in PAGES:
-        for target in _relative_links(page.read_text()):
-            checked += 1
-            if not (page.parent / target.split("#")[0]).exists():
-                broken.append(f"{page.relative_to(ROOT)} -> {target}")
+    for target in _relative_links(page.read_text()):
+        path, _, anchor = target.partition("#")
+        linked = (page.parent / path).resolve() if path else page
+        if not linked.exists():
+            broken.append(target)
+        elif anchor and linked.suffix == ".md" and anchor not in _anchors(linked.read_text()):
+            broken.append(f"{target} (no such heading)")
+    return broken
+
+
+def test_every_relative_link_in_readme_changelog_and_docs_resolves():
+    checked = sum(len(_relative_links(page.read_text())) for page in PAGES)
     assert checked >= 10  # the pages do link to each other; a regex gone blind must fail
+    broken = [f"{page.relative_to(ROOT)} -> {target}" for page in PAGES for target in _broken_links(page)]
     assert not broken, "broken links:\n" + "\n".join(broken)
 
 
 def test_link_check_sees_a_broken_link():
     assert _relative_links("see [x](missing.md) and [y](https://example.org) `[z](a.md)`") == ["missing.md"]
+
+
+def test_link_check_sees_a_missing_heading(tmp_path):
+    (tmp_path / "a.md").write_text("# Title\n\n## The vector env: `transport_env.vector`\n\n"
+                                   "## Notes\n\n## Notes\n```\n# not a heading\n```\n")
+    page = tmp_path / "b.md"
+    page.write_text("[1](a.md#the-vector-env-transport_envvector) [2](a.md#notes-1) [3](a.md#title)\n"
+                    "[4](a.md#not-a-heading) [5](a.md#notes-2) [6](#here) [7](c.md)\n\n## Here\n")
+    assert _broken_links(page) == ["a.md#not-a-heading (no such heading)", "a.md#notes-2 (no such heading)",
+                                   "c.md"]
 
 
 def test_docs_env_md_is_generated_from_the_current_docstring():

@@ -40,8 +40,11 @@ def test_errors_are_the_payload_velocity_error_for_pushers_and_pullers():
                                atol=1e-6)
 
 
+HOLD = MemorySpec(outside_band="hold")
+
+
 def test_integrals_leak_skip_large_errors_and_clip():
-    memory = VelocityErrorMemory(SPEC, 2)
+    memory = VelocityErrorMemory(HOLD, 2)
     biased, starting = _obs(0.0, 0.202), _obs(0.0, 0.0)  # 1% fast; at rest (100% slow)
     steps = 1000  # 10 s
     for _ in range(steps):
@@ -59,6 +62,32 @@ def test_integrals_leak_skip_large_errors_and_clip():
     assert out[0, len(OBS_FIELDS)] == pytest.approx(0.05)
     memory.reset()
     np.testing.assert_array_equal(memory.state, 0.0)
+
+
+def test_outside_the_band_clip_keeps_integrating_where_hold_latches():
+    # A standing error of 10.7% (where ppo seed 1 of v2 settled, docs/training.md): the
+    # "hold" memory keeps the integral it had, the "clip" memory pulls at band * dt a step.
+    settled = _obs(0.0, 0.2 * (1 - 0.107))
+    for spec, per_step in ((HOLD, 0.0), (SPEC, -SPEC.band * SPEC.control_dt)):
+        memory = VelocityErrorMemory(spec.__class__(**{**spec.to_dict(), "time_constant_s": None}), 1)
+        memory.state[:] = 0.3  # what it held when the error left the band
+        out = memory.augment(settled[None])
+        assert out[0, len(OBS_FIELDS)] == pytest.approx(0.3 + per_step)
+        assert out[0, len(OBS_FIELDS) + 1] == pytest.approx(0.3)  # no lateral error
+    clip = VelocityErrorMemory(MemorySpec(time_constant_s=None, limit=0.5), 1)
+    for _ in range(2000):  # 20 s of a payload at rest: clipped samples, then the limit
+        out = clip.augment(_obs(0.0, 0.0)[None])
+    assert out[0, len(OBS_FIELDS)] == pytest.approx(-0.5)
+
+
+def test_a_spec_saved_before_outside_band_loads_as_hold():
+    old = {k: v for k, v in MemorySpec().to_dict().items() if k != "outside_band"}
+    assert MemorySpec.from_dict(old).outside_band == "hold"
+    assert MemorySpec.from_dict(MemorySpec().to_dict()).outside_band == "clip"
+    with pytest.raises(ConfigError, match=r"memory.outside_band must be one of \('clip', 'hold'\)"):
+        MemorySpec(outside_band="leak")
+    with pytest.raises(ConfigError, match="memory_outside_band must be one of"):
+        TrainConfig(memory=True, memory_outside_band="skip")
 
 
 def test_a_pure_integral_sums_every_sample_in_the_band():

@@ -57,7 +57,9 @@ def _check_tables(page: Path) -> int:
 
 
 def test_result_tables_in_docs_results_are_the_ones_the_commands_wrote():
-    assert _check_tables(ROOT / "docs" / "results.md") >= 10
+    # The report overview, robust and mass-change; the report's per-suite tables are in
+    # results/report/report.md, which the page links.
+    assert _check_tables(ROOT / "docs" / "results.md") >= 3
 
 
 def test_readme_headline_table_is_the_one_the_report_wrote():

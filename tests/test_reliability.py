@@ -25,7 +25,7 @@ from transport_env.task import UNSTABLE, UNSTABLE_SPEED, termination_name
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "agents" / "models" / "ppo.zip"
 
-# Measured limits (docs/reliability.md has the 10^6-step soaks of v1 and v2). A test fails
+# Measured limits (docs/reliability.md has the current 10^6-step soak). A test fails
 # if a change makes the grasp softer or the arm stops weaker than this.
 MAX_STRETCH_MM = 0.5
 """Grasp stretch (arm tip to grasp point) under any full-torque pattern, mm: the 10^6-step

@@ -15,7 +15,7 @@ def _write(folder, rows):
     folder.mkdir(parents=True)
     with (folder / "results.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["policy", "seed", "converged", "speed_error_rel",
-                                               "max_grasp_force_N", "mean_grasp_force_N"])
+                                               "internal_force_N", "max_grasp_force_xy_N"])
         writer.writeheader()
         writer.writerows(rows)
 
@@ -45,14 +45,25 @@ def test_an_interval_is_the_same_whatever_ran_before():
 
 def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
     rows = [{"policy": p, "seed": s, "converged": str(s % 2 == 0 or p == "a"), "speed_error_rel": 0.01 * s,
-             "max_grasp_force_N": 2.0, "mean_grasp_force_N": 1.0}
+             "internal_force_N": 0.5, "max_grasp_force_xy_N": 1.0}
             for p in ("a", "b1", "b2") for s in range(6)]
     _write(tmp_path / "paper", rows)
     assert main([str(tmp_path), "--group", "A=a", "--group", "B=b1,b2"]) == 0
     out = capsys.readouterr().out
     assert "### paper" in out
-    assert "| A | 1 | 6 | 100% [100%, 100%] |" in out
+    assert "| A | 1 | 6 | 100% [100%, 100%] | 100% [100%, 100%] |" in out  # mean, then IQM
     assert "| B | 2 | 6 | 50% [" in out
+    # The same rows spread over two report folders (one per training run) give the same table.
+    for folder, policies in (("one", ("a", "b1")), ("two", ("b2",))):
+        _write(tmp_path / folder / "paper", [r for r in rows if r["policy"] in policies])
+    assert main([str(tmp_path / "one"), str(tmp_path / "two"), "--group", "A=a", "--group", "B=b1,b2"]) == 0
+    split = capsys.readouterr().out
+    assert split.split("### paper")[1] == out.split("### paper")[1]
+    # A group run on some suites only is left out of the others' tables.
+    _write(tmp_path / "two" / "heavy", [r for r in rows if r["policy"] == "b2"])
+    assert main([str(tmp_path / "one"), str(tmp_path / "two"), "--group", "A=a", "--group", "B=b2"]) == 0
+    heavy = capsys.readouterr().out.split("### heavy")[1]
+    assert "| B | 1 |" in heavy and "| A |" not in heavy
     with pytest.raises(ConfigError, match="no rows"):
         score_matrix({"a": {}}, ["missing"], "converged")
 

@@ -224,15 +224,17 @@ def test_train_config_validates_and_round_trips(tmp_path):
 MODELS = Path(__file__).resolve().parents[1] / "agents" / "models"
 
 
-def test_the_package_ships_one_model_and_ppo_alone_loads_it():
+def test_the_package_ships_two_models_and_ppo_alone_loads_one():
     """The spec ``ppo`` with no path is the shipped model, and it runs out of the box at an
-    N it was never trained on (it builds its memory inputs itself)."""
+    N it was never trained on (it builds its memory inputs itself); ``residual`` is the
+    other."""
     from agents.ppo_policy import DEFAULT_MODEL
+    from agents.residual import DEFAULT_RESIDUAL_MODEL
     from transport_env.benchmark.registry import load_policy
     from transport_env.config import TransportConfig
 
-    assert sorted(p.name for p in MODELS.glob("*.zip")) == ["ppo.zip"]
-    assert DEFAULT_MODEL == MODELS / "ppo.zip"
+    assert sorted(p.name for p in MODELS.glob("*.zip")) == ["ppo.zip", "residual.zip"]
+    assert DEFAULT_MODEL == MODELS / "ppo.zip" and DEFAULT_RESIDUAL_MODEL == MODELS / "residual.zip"
     config = TransportConfig(n_robots=20, payload_mass=4.0, layout="random", duration_s=1.0)
     result = run_episode(load_policy("ppo"), config, seed=0)
     assert result.trajectory.termination_reason is None  # no tip-over, drop or blow-up
@@ -247,7 +249,7 @@ def test_every_shipped_recipe_is_a_valid_train_config():
     """A recipe that no longer parses (a renamed field, a value out of range) is found
     here, not an hour into someone's re-run; and each writes under the git-ignored runs/."""
     recipes = sorted((Path(__file__).resolve().parents[1] / "agents" / "recipes").rglob("*.json"))
-    assert len(recipes) == 3  # the shipped model's two stages and the grasp-force variant
+    assert len(recipes) == 3  # the shipped ppo model's two stages and the residual model's one
     scripts = sorted((Path(__file__).resolve().parents[1] / "scripts").rglob("*.json"))
     assert scripts  # the RLlib scaling runs of docs/scaling.md
     for path in recipes + scripts:

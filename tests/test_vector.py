@@ -18,6 +18,7 @@ from transport_env.errors import ActionError, ConfigError
 from transport_env.robot import RobotSpec
 from transport_env.vector import (
     _BADQACC,
+    TEAM_STATE_FIELDS,
     TransportBatch,
     TransportVectorEnv,
     assign_copies,
@@ -61,8 +62,21 @@ def serial_twin(group: TransportBatch, k: int) -> TransportEnv:
     return env
 
 
+def _same_team_state(team: dict, rows: slice, env: TransportEnv) -> float:
+    """Largest difference between the slots ``rows`` of a vector env's ``team_state`` and
+    the serial twin's ``global_state()``."""
+    gs = env.global_state()
+    serial = {"payload_com": gs.payload_position[:2], "payload_velocity": gs.payload_velocity,
+              "payload_yaw_rate": gs.payload_yaw_rate, "robot_positions": gs.robot_positions,
+              "grasp_forces": gs.grasp_forces, "target_speed": env.target_speed,
+              "target_heading": env.target_heading}
+    assert set(serial) == set(TEAM_STATE_FIELDS)
+    return max(float(np.abs(team[name][rows] - value).max()) for name, value in serial.items())
+
+
 def test_vector_matches_serial_for_mixed_n_with_events():
     venv = TransportVectorEnv(eventful, copies={2: 2, 3: 2, 5: 3}, seed=3, nthread=2)
+    venv.track_team_state = True
     obs, _ = venv.reset()
     twins = [[serial_twin(g, k) for k in range(g.num_envs)] for g in venv.groups]
     rng = np.random.default_rng(0)
@@ -71,9 +85,13 @@ def test_vector_matches_serial_for_mixed_n_with_events():
     layouts = set()
     kinds = set()
     squeeze = rolled = 0.0
+    worst_team = max(_same_team_state(venv.team_state(), slice(a, a + g.n), env)
+                     for g, envs, a0 in zip(venv.groups, twins, venv._bounds, strict=False)
+                     for env, a in zip(envs, range(a0, a0 + g.n * g.num_envs, g.n), strict=True))
     for _ in range(75):  # 0.75 s: each copy ends and autoresets twice
         actions = rng.uniform(-1.2, 1.2, (venv.num_envs, 3)).astype(np.float32)
         obs, reward, terminated, truncated, info = venv.step(actions)
+        team = venv.team_state()
         slot = 0
         squeeze = max(squeeze, np.abs(info["reward_terms"]["grasp_force"]).max())
         for g, envs in zip(venv.groups, twins, strict=True):
@@ -93,15 +111,19 @@ def test_vector_matches_serial_for_mixed_n_with_events():
                     serial_term = task.info_reward_terms(s_info[first])[name]
                     assert abs(info["reward_terms"][name][slot] - serial_term) <= TOLERANCE
                 assert (terminated[rows] == s_term[first]).all() and (truncated[rows] == s_trunc[first]).all()
+                worst_team = max(worst_team, _same_team_state(info["final_team_state"] if ended else team,
+                                                              rows, env))
                 if ended:
                     ends += 1
                     envs[k] = serial_twin(g, k)
+                    worst_team = max(worst_team, _same_team_state(team, rows, envs[k]))
                 else:
                     # The trajectory itself: bit for bit.
                     assert np.array_equal(g.qpos[k], env.data.qpos)
                     assert np.array_equal(g.qvel[k], env.data.qvel)
                 slot += g.n
     assert worst_obs <= TOLERANCE and worst_reward <= TOLERANCE
+    assert worst_team <= TOLERANCE  # the centralised critic's inputs: the serial env's state
     assert ends >= 2 * venv.n_copies
     assert kinds == set(range(KINDS))  # every kind of event was run
     assert squeeze > 0.0 and rolled > 0.0  # the grasp-force term and rolling moments were live

@@ -22,7 +22,7 @@ from transport_env import task  # noqa: E402
 from transport_env.benchmark.metrics import Trajectory, episode_metrics  # noqa: E402
 from transport_env.benchmark.scenarios import get_scenario, paper_config  # noqa: E402
 from transport_env.errors import ConfigError  # noqa: E402
-from transport_env.vector import TransportBatch, TransportVectorEnv  # noqa: E402
+from transport_env.vector import TransportBatch, TransportVectorEnv, batch_class  # noqa: E402
 from transport_env.warp_backend import WarpBatch, WarpSizes, quat_to_mat  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +44,7 @@ def _normalised(space, obs):
 
 
 def _compare(scenario, n, k, steps=50, seed=0):
-    warp = TransportBatch(scenario, n, k, seed=seed, backend="warp", device="cpu")
+    warp = WarpBatch(scenario, n, k, seed=seed, device="cpu")
     c = TransportBatch(scenario, n, k, seed=seed)
     ow, oc = warp.reset(), c.reset()
     np.testing.assert_array_equal(ow, oc)  # both are the shells' own first observations
@@ -69,26 +69,28 @@ def test_bad_backend_device_sizes_and_pool_are_refused_by_name():
     with pytest.raises(ConfigError, match="device is for backend='warp' only"):
         TransportBatch(config, 8, 2, device="cpu")
     with pytest.raises(ConfigError, match=r"device must be one of \[.*'cpu'.*\].*got 'cuda:9'"):
-        TransportBatch(config, 8, 2, backend="warp", device="cuda:9")
+        WarpBatch(config, 8, 2, device="cuda:9")
     with pytest.raises(ConfigError, match="sizes.nconmax"):
         WarpSizes(nconmax=0, njmax=10)
     with pytest.raises(ConfigError, match="sizes must be a WarpSizes"):
-        TransportBatch(config, 8, 2, backend="warp", sizes=(64, 256))
+        WarpBatch(config, 8, 2, sizes=(64, 256))
     with pytest.raises(ConfigError, match="pool must be false or None with backend='warp'"):
         TransportVectorEnv(config, copies={8: 2}, backend="warp", pool=True)
-    batch = TransportBatch(config, 8, 2, backend="warp", device="cpu")
-    assert isinstance(batch, WarpBatch) and batch.backend == "warp" and str(batch.device) == "cpu"
-    assert type(TransportBatch(config, 8, 2)) is TransportBatch
+    with pytest.raises(ConfigError, match=r"backend='warp' is transport_env\.warp_backend\.WarpBatch"):
+        TransportBatch(config, 8, 2, backend="warp")
+    batch = WarpBatch(config, 8, 2, device="cpu")
+    assert batch.backend == "warp" and str(batch.device) == "cpu"
+    assert batch_class("warp") is WarpBatch and batch_class("c") is TransportBatch
 
 
 def test_what_only_the_c_backend_runs_is_refused_by_name():
     with pytest.raises(ConfigError, match="robot.wheel_rolling_resistance must be 0 on backend='warp'"):
-        TransportBatch("mass-change", 8, 2, backend="warp", device="cpu")
+        WarpBatch("mass-change", 8, 2, device="cpu")
     config = paper_config()
     with pytest.raises(ConfigError, match="reward.grasp_force must be 0 on backend='warp'"):
-        TransportBatch(config.replace(reward={"grasp_force": 1.0}), 8, 2, backend="warp", device="cpu")
+        WarpBatch(config.replace(reward={"grasp_force": 1.0}), 8, 2, device="cpu")
     with pytest.raises(ConfigError, match="grasp_enabled must be true on backend='warp'"):
-        TransportBatch(config.replace(grasp_enabled=False), 8, 2, backend="warp", device="cpu")
+        WarpBatch(config.replace(grasp_enabled=False), 8, 2, device="cpu")
 
 
 @pytest.mark.parametrize("n", [2, 8, 16])
@@ -145,7 +147,7 @@ def test_a_seed_and_its_actions_give_bit_identical_warp_trajectories():
     rewritten: random-small's copies sit in several mjw Data), repeat bit for bit."""
     runs = []
     for _ in range(2):
-        batch = TransportBatch("paper", 8, 2, seed=4, backend="warp", device="cpu")
+        batch = WarpBatch("paper", 8, 2, seed=4, device="cpu")
         batch.reset()
         rng = np.random.default_rng(4)
         for _ in range(10):
@@ -153,7 +155,7 @@ def test_a_seed_and_its_actions_give_bit_identical_warp_trajectories():
         runs.append((batch.qpos, batch.qvel))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
-    batch = TransportBatch("random-small", 3, 3, backend="warp", device="cpu")
+    batch = WarpBatch("random-small", 3, 3, device="cpu")
     runs = []
     for _ in range(2):
         obs = [batch.reset(seed=5)]
@@ -175,7 +177,7 @@ def test_the_gpu_data_path_gives_the_cpu_alias_paths_trajectories_bit_for_bit(sc
     mjw Data read in place; random-small: several, gathered)."""
     runs = []
     for alias in (True, False):
-        batch = TransportBatch(scenario, n, k, seed=1, backend="warp", device="cpu")
+        batch = WarpBatch(scenario, n, k, seed=1, device="cpu")
         batch._alias = alias
         obs = [batch.reset()]
         rng = np.random.default_rng(1)
@@ -205,7 +207,7 @@ def test_the_task_functions_run_on_torch_tensors_aliasing_the_warp_arrays():
     from transport_env.physics import PayloadExtent
 
     k, n = 2, 8
-    batch = TransportBatch("paper", n, k, seed=2, backend="warp", device="cpu")
+    batch = WarpBatch("paper", n, k, seed=2, device="cpu")
     batch.reset()
     (group,) = batch._groups.values()
     t = {name: wp.to_torch(getattr(group.data, name)) for name in ("qpos", "qvel", "xquat", "xpos", "xipos")}
@@ -340,7 +342,7 @@ def test_a_suites_episodes_leave_no_shells_keys_or_groups_behind():
     def short(seed: int):
         return get_scenario("random-small").config(seed).replace(duration_s=0.02)
 
-    batch = TransportBatch(short, 2, 3, backend="warp", device="cpu")
+    batch = WarpBatch(short, 2, 3, device="cpu")
     batch.reset()
     for _ in range(40):
         batch.step(np.zeros((3, 2, 3)))
@@ -360,7 +362,7 @@ def _adaptive_episodes(backend: str, seeds=(0, 1, 2), duration_s: float = 10.0, 
 
     config = paper_config().replace(duration_s=duration_s)
     # One control step longer, so that the recorded 10 s end before the autoreset.
-    batch = TransportBatch(
+    batch = batch_class(backend)(
         config.replace(duration_s=duration_s + config.control_dt),
         8,
         len(seeds),

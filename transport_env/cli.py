@@ -309,11 +309,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     # Imported here, not at the top: transport_env never imports agents (or torch) unless
     # training is asked for.
     try:
-        from agents.train import run_from_cli
+        from agents.train import config_from_cli, run_from_cli
     except ImportError as exc:
         print(f"transport train needs the train extra (pip install -e '.[train]'): {exc}", file=sys.stderr)
         return 2
-    return run_from_cli(args)
+    cfg = config_from_cli(args)
+    if args.engine == "rllib":
+        try:
+            from agents.rllib_train import run_from_cli
+        except ImportError as exc:
+            raise ConfigError(f"--engine rllib needs the rllib extra (pip install -e '.[rllib]', in "
+                              f"its own venv: ray pins gymnasium 1.2.2): {exc}") from exc
+    return run_from_cli(args, cfg)
 
 
 VIDEO_FPS = 15
@@ -321,9 +328,10 @@ VIDEO_SPEEDUP = 5.0
 """The gif plays at this multiple of real time."""
 
 
-POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, zero, random; "
+POLICY_HELP = ("a registered policy (adaptive, calibrated, fixed-gain, naive, ppo, residual, zero, random; "
                "adaptive:PRESET with PRESET default|paper|fixed|no-adapt, calibrated:SECONDS, ppo:PATH to a "
-               "model .zip, rllib:PATH to a checkpoint folder of --engine rllib) or module.path:Class")
+               "model .zip, residual:PATH to a residual model .zip, rllib:PATH to a checkpoint folder of "
+               "--engine rllib) or module.path:Class")
 
 
 def _add_comparison_options(p: argparse.ArgumentParser, out: str) -> None:

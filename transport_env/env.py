@@ -82,12 +82,11 @@ class TransportEnv(ParallelEnv):
     the vertical through the grasp point, so the payload turns about the grasp in the
     plane only, as the paper's planar point grasp means in 3D (two MuJoCo ``connect``
     constraints stacked 3 cm apart; ``transport_env.scene``). The wheels roll on the floor
-    through friction contacts (with ``robot.wheel_rolling_resistance > 0`` each wheel also feels a
-    rolling-resistance moment proportional to its contact's normal force, so a carried
-    load is felt as drag); four passive frictionless casters keep the core level. The payload
+    through friction contacts (optionally with rolling resistance, below); four passive
+    frictionless casters keep the core level. The payload
     is a free body held at grasp height by the robots alone: no weld, no applied force. The
     team must move the payload at ``target_speed`` along ``target_heading_deg`` without
-    rotating it, with no communication and no knowledge of the payload or of N. This is the system of
+    rotating it, with no communication and no knowledge of the payload or of N: the system of
     Farivarnejad & Berman, "Decentralized Collective Transport along Manifolds
     Compatible with Holonomic Constraints".
 
@@ -136,55 +135,42 @@ class TransportEnv(ParallelEnv):
     The terms are returned in ``infos[agent]["reward_<term>"]`` (``task.info_reward_terms(info)``
     gathers them into a dict) and sum exactly to the reward. Their weights are
     ``TransportConfig.reward`` (``RewardWeights``: 1, 1, 1, 0.05, 0, 0.5, 0; ``speed_scale``
-    0.25, margin m = 0.8, ``progress_saturation`` p = 0.5; v0's default was p = 1).
-    The direction term is weighted by progress along u, so a payload at rest earns neither
-    tracking term. With p = 1 the sum of the two tracking terms is lopsided about v_des
-    (running slow by a fraction e loses e, running fast only the speed kernel's
-    (e v_des/sigma)^2); p = 0.5 makes it symmetric near v_des. The action-rate term
-    (off by default) prices torque chatter, which the other terms leave free.
+    0.25, margin m = 0.8, ``progress_saturation`` p = 0.5). The direction term is
+    weighted by progress along u, so a payload at rest earns neither tracking term, and
+    p = 0.5 makes their sum symmetric about v_des. The action-rate term (off by default)
+    prices torque chatter.
 
     ## Episode end
-    Termination (``infos[agent]["termination_code"]``, an int: 0 while running or when
-    truncated, else ``TERMINATION_CODES[reason]``; ``env.termination_reason`` holds the
-    name of the last step's reason, and ``task.termination_name(code)`` turns a code back into
-    it): ``"tip_over"`` (a core
+    Termination (``infos[agent]["termination_code"]``: 0 while running or truncated, else
+    ``TERMINATION_CODES[reason]``; the name is ``env.termination_reason``, and
+    ``task.termination_name(code)``): ``"tip_over"`` (a core
     tilted beyond ``tip_angle_deg``), ``"payload_drop"`` (payload more than
     ``payload_drop_m`` below its start height), ``"payload_grounded"`` (the payload
-    touches the floor: MuJoCo's collision, run on the step's end state, finds a contact
-    between the payload's geom and the floor, as in the vector env;
-    ``end_on_payload_grounded=False`` turns this ending off, and the evaluation harness
-    measures the share of steps in contact either way, ``payload_grounded_fraction``),
-    ``"unstable"`` (non-finite state,
-    MuJoCo's bad-acceleration warning, or any velocity above 50 m/s or rad/s, a wheel's
-    spin counted as its rim speed). After an
-    ``unstable`` ending the last finite observation is returned: no NaN is ever
-    observed. Truncation: after ``duration_s`` of simulated time, or after ``max_cycles``
+    touches the floor, by MuJoCo's collision on the step's end state;
+    ``end_on_payload_grounded=False`` turns this ending off, and the metric
+    ``payload_grounded_fraction`` counts the steps in contact either way),
+    ``"unstable"`` (non-finite state, MuJoCo's bad-acceleration warning, or any velocity
+    above 50 m/s or rad/s, a wheel's spin counted as its rim speed; the last finite
+    observation is returned, so no NaN is ever observed). Truncation: after
+    ``duration_s`` of simulated time, or after ``max_cycles``
     control steps when that is given (it then wins over ``duration_s``). Either way every
     agent finishes at once.
 
     ## Layouts
-    ``layout="random"`` draws grasp points, arm angles and headings from the reset seed;
-    ``"even"`` spaces the robots evenly with arms along the inward normal; ``"explicit"``
-    takes ``placements``. A layout is accepted only if no two robots touch and the robots
-    can hold the payload statically: the payload's weight is shared over the grasps as
-    on identical compliant supports (vertical forces, plus moments about horizontal axes
-    where forces alone cannot balance it, as with N = 2), and every robot must keep at
-    least 60% (``layout.STATIC_TIP_MARGIN``) of its unloaded tipping moment about every
-    edge of its support polygon (wheel and caster contacts). A random layout that fails
-    is redrawn (up to 100 times); an even or explicit one is refused with a
-    ``ConfigError`` naming the robot, its load and the margin it keeps.
-
-    ## Defaults for every N
-    ``parallel_env(n_robots=n)`` works for every n in [2, 32] with every other field at
-    its default: the payload mass defaults to the paper's 1 kg capped at 75% of the
-    team's capacity (``robot.payload_capacity * n``: 0.6 kg for N = 2, 0.9 kg for N = 3),
-    and the disk radius to the paper's 0.5 m, grown from N = 9 on to keep the paper's
-    0.39 m of rim per robot (2 m at N = 32).
+    ``even`` spreads the grasp points evenly (by arc length) around the boundary, each arm
+    along the inward normal, phi = 0. ``random`` (seeded by ``reset``) jitters them by up
+    to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
+    phi uniformly in +-60 deg; the heading follows. ``explicit`` takes ``placements``.
+    The core is placed at grasp point - arm vector, so the holonomic constraint holds
+    exactly at reset. A layout is accepted only if no two robots touch and, with the
+    payload's weight shared over the grasps as on identical compliant supports, every
+    robot keeps at least 60% (``layout.STATIC_TIP_MARGIN``) of its unloaded tipping moment
+    (``layout.static_load_problem``). A random layout that fails is redrawn (up to 100
+    times); an even or explicit one is refused with a ``ConfigError`` naming the robot.
 
     ## Infos
-    Each agent gets its own dict (writing into one leaves the others unchanged), and every
-    value in it is a plain number, so tensor libraries (TorchRL) and vector wrappers
-    (SuperSuit) read it without glue: ``reward_<term>`` (float) for each name in
+    Each agent gets its own dict, and every value in it is a plain number:
+    ``reward_<term>`` (float) for each name in
     ``task.REWARD_TERMS`` and ``termination_code`` (int). ``reset`` returns the same keys,
     all zero.
 
@@ -193,11 +179,9 @@ class TransportEnv(ParallelEnv):
     are ``TransportConfig`` fields; given with ``config`` they override it. ``max_cycles``
     is PettingZoo's name for the episode length in control steps; when given it sets
     ``duration_s = max_cycles * control_dt`` and so wins over any ``duration_s``.
-    ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame.
-    ``render_mode="human"`` makes ``render()`` open (on its first call) and refresh a MuJoCo
-    viewer window, held to real time, and return None; without a display (no ``DISPLAY`` or
-    ``WAYLAND_DISPLAY``) that first ``render()`` raises ``RuntimeError`` saying so, and
-    ``metadata["render_modes"]`` lists ``"human"`` only where a display exists.
+    ``render_mode="rgb_array"`` makes ``render()`` return an (H, W, 3) uint8 frame;
+    ``"human"`` opens and refreshes a MuJoCo viewer, held to real time (without a display
+    ``render()`` raises ``RuntimeError``, and ``metadata["render_modes"]`` omits it).
 
     Angles are in degrees at this edge and in radians inside.
 
@@ -231,14 +215,6 @@ class TransportEnv(ParallelEnv):
     allowed range. ``TransportConfig.from_json(path)`` loads a JSON object of these
     fields; an unknown key is an error.
 
-    Layouts: ``even`` spreads the grasp points evenly (by arc length) around the
-    boundary, each arm along the inward normal, phi = 0. ``random`` jitters them by up
-    to 30% of the spacing, turns each arm up to +-45 deg off the inward normal and draws
-    phi uniformly in +-60 deg; the heading follows. In every layout the core is placed at
-    grasp point - arm vector, so the holonomic constraint holds exactly at reset, and a
-    layout whose robots touch or cannot hold the payload statically (see Layouts above) is
-    redrawn (``random``) or refused (``even``, ``explicit``).
-
     ## The robot (``RobotSpec``, SI)
     | quantity | value | quantity | value |
     |---|---|---|---|
@@ -259,33 +235,15 @@ class TransportEnv(ParallelEnv):
     ## Rolling resistance
     With ``robot.wheel_rolling_resistance`` C_rr > 0 each drive wheel feels a moment
     ``C_rr r F_n`` against its rolling, applied before every physics step, with ``F_n``
-    the wheel's vertical contact force of the step before (from ``cfrc_ext``, as the
-    vector env reads it), faded out below a 5 mm/s rim speed and never more than stops
-    the wheel within one physics step. No controller model includes it.
+    the wheel's vertical contact force of the step before (from ``cfrc_ext``), faded out
+    below a 5 mm/s rim speed and never more than stops the wheel within the step. No
+    controller model includes it.
     ``tests/test_rolling_resistance.py`` holds the steady drag of a driven robot to
     ``C_rr F_n`` within 0.1% from 0.08 to 0.32 m/s (measured: within 0.07%).
 
-    MuJoCo's own rolling friction (``condim`` 6 on the wheel contacts, rolling
-    coefficient ``C_rr r``) does not reproduce this drag and is not used: while a wheel
-    rolls, the solver's soft cone raises its normal force (the two wheels' 1.75 N to
-    5-10 N, oscillating between 0 and 30 N at higher commands as the casters unload),
-    and the drag grows with it to 2.8-6.5 times ``C_rr F_n``. From
-    ``python scripts/rolling_friction_probe.py`` (a free robot on equal wheel commands,
-    5 s to settle, then a 1 s mean; drag = motor force - ``f_xi v``; 1.749 N is the two
-    wheels' load at rest):
-
-    | C_rr | command | implementation | speed, m/s | F_n, N | drag, N | drag / (C_rr 1.749 N) |
-    |---|---|---|---|---|---|---|
-    | 0.05 | -0.2 | transport_v3 | 0.1003 | 1.749 | 0.0875 | 1.000 |
-    | 0.05 | -0.2 | ``condim`` 6 | 0.0358 | 7.486 | 0.3743 | 4.280 |
-    | 0.05 | -0.4 | transport_v3 | 0.2203 | 1.749 | 0.0875 | 1.000 |
-    | 0.05 | -0.4 | ``condim`` 6 | 0.1196 | 10.11 (0.00-20.56) | 0.5352 | 6.120 |
-    | 0.1 | -0.2 | transport_v3 | 0.0806 | 1.749 | 0.1749 | 1.000 |
-    | 0.1 | -0.2 | ``condim`` 6 | 0.0107 | 4.858 | 0.4858 | 2.777 |
-    | 0.1 | -0.4 | transport_v3 | 0.2006 | 1.749 | 0.1749 | 1.000 |
-    | 0.1 | -0.4 | ``condim`` 6 | 0.0237 | 9.613 | 0.9613 | 5.496 |
-    | 0.1 | -0.6 | transport_v3 | 0.3206 | 1.749 | 0.1749 | 1.000 |
-    | 0.1 | -0.6 | ``condim`` 6 | 0.1153 | 9.43 (0.00-29.88) | 1.0878 | 6.219 |
+    MuJoCo's own rolling friction (``condim`` 6) is not used: it raises a rolling wheel's
+    normal force, and the drag with it, to 2.8-6.2 times ``C_rr F_n``
+    (``python scripts/rolling_friction_probe.py``).
 
     ## Events
     ``schedule`` switches the target (speed and direction) at given times; the
@@ -300,56 +258,16 @@ class TransportEnv(ParallelEnv):
     ``GlobalState``. ``model`` and ``data`` expose MuJoCo's structures for reading.
 
     ## Version History
-    * v3: the vector env runs every scenario and reward term. Grasp forces and the wheel
-      loads of the rolling resistance are read from MuJoCo's ``cfrc_ext``, which
-      ``mujoco.batch`` binds (an accelerometer in the scene makes every step compute it),
-      instead of ``efc_force`` rows and ``mj_contactForce``: the grasp forces are equal to
-      the last bit, and a wheel's load is now its vertical contact force. v2 also counted
-      a wheel's contact with another robot as load: in ``mass-change`` seed 1 a 46 N
-      sideways push between two wheels added 34 N to one wheel's load and so to its
-      rolling moment. Episodes without rolling resistance are unchanged (the sensor
-      changes no dynamics); with it they are unchanged until a wheel touches another
-      robot (``mass-change``: 4 of 5 ``adaptive`` episodes give the same metrics).
-      MuJoCo's own rolling friction (``condim`` 6) was measured and not adopted (Rolling
-      resistance, above).
-      Events (motor failures, mass changes, schedule legs) fire by control-step count,
-      at the first step at or after their time, instead of comparing MuJoCo's
-      accumulated time, which drifts by -3.3e-8 s at 2,000 s. Refused now, by name:
-      ``target_speed`` (and a leg's) at or below 0, and a ``payload_com_offset`` outside
-      the payload. Renamed ``transport_v3`` (BenchMARL: ``TransportTask.TRANSPORT_V3``).
-    * v2: two fixes found by the 10^6-step soak. An episode without rolling resistance
-      (``robot.wheel_rolling_resistance`` 0, the default, and every scenario but
-      ``mass-change``) whose wheels stay under 50 rad/s is bit-identical to v1. The
-      rolling-resistance moment, applied before each physics step from the contact loads
-      of the step before, is capped at the moment that stops the wheel within that step:
-      after a landing it reversed wheels off the floor, which then chattered past 50 rad/s.
-      The ``unstable`` check compares a wheel's spin as its rim speed: a robot that
-      pirouettes about its grasp spins its 3 cm wheels past 50 rad/s through the floor,
-      which v1 took for a blow-up. Renamed
-      ``transport_v2`` (PettingZoo: ``pettingzoo.make("parallel", "transport_v1")`` answers
-      that v1 is not found and v2 is available; BenchMARL: ``TransportTask.TRANSPORT_V2``).
-    * v1 (physics): the payload is really carried at every N. Each grasp is a vertical hinge (two
-      stacked ``connect``s, stiff ``solref``/``solimp``) instead of v0's ball joint, with
-      which two robots let the payload swing about the line through their grasps and rest
-      on the floor (``robust`` seed 3: floor contact on 100% of steps). Contacts are
-      stiffer (``scene.CONTACT_SOLREF``/``CONTACT_SOLIMP``) so that the moment the hinges
-      pass to the robots does not make a team at rest creep. Layouts that cannot hold the
-      payload statically are redrawn or refused (see Layouts). New termination reason
-      ``payload_grounded`` (on by default) and metric ``payload_grounded_fraction``.
-      Defaults work for every N (v0's 1 kg default was above two robots' capacity). The
-      reward's ``progress_saturation`` defaults to 0.5, symmetric about v_des (v0's 1.0
-      rewarded running fast). PPO models trained on v0 are not retrained.
-    * v1 (infos and clients): each agent gets its own info dict, and every value is a number,
-      so that SuperSuit, TorchRL and BenchMARL read them unchanged. v0 shared one dict between
-      all agents (a wrapper writing ``terminal_observation`` into one wrote it into all) and
-      held a nested ``reward_terms`` dict and a ``None``/string ``termination_reason``; v1
-      has flat ``reward_<term>`` keys and an int ``termination_code`` (names in
-      ``TERMINATION_REASONS``/``TERMINATION_CODES``; the string is ``env.termination_reason``).
-      Also new: ``max_cycles``, ``render_mode="human"``, and registration as ``transport_v1``
-      in PettingZoo's registry (``pettingzoo.make("parallel", "transport_v1")``).
-    * v0: initial release. (``RobotSpec.wheel_rolling_resistance``, the ``action_rate``
-      reward term and ``RewardWeights.progress_saturation`` were added within v0; their
-      defaults (0, 0, 1.0) leave every earlier episode and reward unchanged.)
+    One line a version; what changed and why: [CHANGELOG.md](../CHANGELOG.md).
+
+    * v3: grasp forces and wheel loads from MuJoCo's ``cfrc_ext``, so the vector env runs
+      rolling resistance and every reward term; a wheel's load is its vertical contact
+      force only; events fire by control-step count.
+    * v2: the rolling-resistance moment cannot reverse a wheel; ``unstable`` compares a
+      wheel's spin as its rim speed.
+    * v1: hinge grasps and stiffer contacts, layouts checked for static load,
+      ``payload_grounded``, defaults for every N, per-agent info dicts of numbers.
+    * v0: initial release.
     """
 
     metadata = {"name": "transport_v3", "render_modes": ["human", "rgb_array"], "render_fps": 100,

@@ -51,7 +51,7 @@ gripper). The hinge's tilt stiffness grows with its square."""
 GRASP_SOLREF = "0.004 1"
 """``solref`` of the grasp equalities: time constant 4 ms (MuJoCo's floor for a 2 ms
 step is 2 x timestep) instead of the default 20 ms; the couple over 3 cm is soft at
-20 ms (docs/v1.md has the probe's numbers)."""
+20 ms (``python scripts/v1_grasp_probe.py`` prints the probe's numbers)."""
 GRASP_SOLIMP = "0.99 0.99 0.001"
 """``solimp`` of the grasp equalities: impedance 0.99 instead of MuJoCo's 0.9-0.95, so
 the constraint's steady violation under load is about ten times smaller."""
@@ -62,7 +62,7 @@ floor). With hinge grasps a payload moment reaches the robots' cores; soft conta
 the cores lean by it, a leaning arm axis turns the carried load into a torque about
 the arm and wheel joints, and a robot team at zero action creeps. At MuJoCo's default
 contacts (20 ms, 0.9-0.95) two robots holding a chord 11 cm from the centre of mass
-crept 108 mm in 60 s; with these 1 mm (docs/v1.md)."""
+crept 108 mm in 60 s; with these 1 mm (``scripts/v1_grasp_probe.py``)."""
 ARM_STOP_COMPLIANCE = 0.01
 """rad (0.57 deg). MuJoCo's joint stops are soft: pressed by the arm motor and the
 payload, the arm goes a few tenths of a degree past the modelled range. The range is

@@ -1,11 +1,11 @@
-"""MuJoCo Warp physics behind ``TransportBatch(..., backend="warp")``: K copies as the worlds of mjw Data.
+"""MuJoCo Warp physics for the batch, ``WarpBatch``: K copies as the worlds of mjw Data.
 
 ``WarpBatch`` is a ``TransportBatch`` whose physics runs in ``mujoco_warp`` on a Warp device
 (the CPU today, a CUDA GPU when there is one). Everything above the physics is the C
 backend's, inherited unchanged: each copy's ``TransportEnv`` shell draws and resets its
 episode exactly as the serial env does, and its state is then copied into the copy's
 world; observations, rewards, terminations and events come from the same task functions
-on the same (K, ...) arrays; autoreset and seeds keep ``transport_env.vector``'s contract.
+on the same (K, ...) arrays; autoreset and seeds keep ``transport_env.batch``'s contract.
 
 What differs from the C backend (``docs/gpu.md``):
 
@@ -51,10 +51,10 @@ except ImportError as exc:  # an optional extra
     raise ImportError("backend='warp' needs mujoco-warp: pip install 'transport-env[warp]'") from exc
 
 from transport_env.arrays import namespace
+from transport_env.batch import TransportBatch
 from transport_env.config import TransportConfig
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError, check_int_range
-from transport_env.vector import TransportBatch
 
 _OV = mjw.OverflowType
 UNSTABLE_OVERFLOWS = int(_OV.NEFC | _OV.NJMAX_NNZ | _OV.BROADPHASE | _OV.NARROWPHASE | _OV.CCD
@@ -165,8 +165,8 @@ class _Group:
 
 
 class WarpBatch(TransportBatch):
-    """``TransportBatch`` on MuJoCo Warp; see the module docstring. Built by
-    ``TransportBatch(..., backend="warp", device=...)``.
+    """``TransportBatch`` on MuJoCo Warp; see the module docstring. Built as
+    ``WarpBatch(..., device=...)``, or by ``TransportVectorEnv(..., backend="warp")``.
 
     Args are ``TransportBatch``'s (``nthread`` is accepted and unused: Warp schedules its
     own launches), and:

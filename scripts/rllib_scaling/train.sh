@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The RLlib engine's short learning run, then the throughput runs on one budget (300k agent
 # steps): the SB3 engine (480k slot steps, ~300k agent steps) and RLlib with 1 and 2 env
-# runners (docs/scaling.md quotes them). Run from the
+# runners (docs/scaling.md points here). Run from the
 # repository root in the rllib venv; Ray starts inside a fresh network namespace here.
 set -euo pipefail
 here=scripts/rllib_scaling

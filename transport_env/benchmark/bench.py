@@ -183,19 +183,17 @@ class _VectorBench:
 
 
 class _WarpBench:
-    """A ``TransportBatch(backend="warp")`` against ``mjw.step`` on a second mjw Data of the
+    """A ``WarpBatch`` against ``mjw.step`` on a second mjw Data of the
     same mjw Model, started from a copy of its worlds' state."""
 
     def __init__(self, n_robots: int, num_envs: int, device: str | None, seed: int):
         import mujoco_warp as mjw
         import warp as wp
 
-        from transport_env.vector import TransportBatch
-        from transport_env.warp_backend import STATE_FIELDS
+        from transport_env.warp_backend import STATE_FIELDS, WarpBatch
 
         self.mjw, self.wp, self.fields = mjw, wp, STATE_FIELDS
-        self.env = TransportBatch(bench_config(n_robots), n_robots, num_envs, seed=seed, backend="warp",
-                                  device=device)
+        self.env = WarpBatch(bench_config(n_robots), n_robots, num_envs, seed=seed, device=device)
         self.env.reset()
         (self.group,) = self.env._groups.values()
         ref, sizes = self.group.reference, self.env.sizes
@@ -250,7 +248,7 @@ class _WarpBench:
 
 def bench_warp(n_robots: int, num_envs: int = 8, device: str | None = None, control_steps: int = 20,
                seed: int = 0, chunk: int = 5) -> BenchResult:
-    """``bench_vector`` for ``TransportBatch(backend="warp")`` on ``device``, against raw
+    """``bench_vector`` for ``WarpBatch`` on ``device``, against raw
     ``mjw.step`` on the same mjw Model: chunks of ``chunk`` control steps, each run twice
     from the same world states with the same random controls; the first chunk (which
     compiles the kernels on a cold Warp cache) is not counted."""

@@ -53,7 +53,7 @@ def single_threaded_inference() -> None:
     unless ``OMP_NUM_THREADS`` says otherwise. A learned policy's forward pass over one
     team is far too small to split, and on a busy machine threads that wait for each
     other cost more than the pass: ``compare --workers 2`` with ``ppo`` ran 2.7-2.9x
-    slower on torch's default of a thread per core (docs/performance.md).
+    slower on torch's default of a thread per core (two workers on an idle 2-core machine).
 
     Process-wide, and for good: it sets ``OMP_NUM_THREADS`` in ``os.environ``, which
     child processes inherit. The CLI's evaluation commands and ``compare``'s workers

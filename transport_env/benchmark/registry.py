@@ -24,7 +24,7 @@ from transport_env.policy import Policy, RandomPolicy, ZeroPolicy
 
 ENTRY_POINT_GROUP = "transport_env.policies"
 BUILTIN = {"zero": ZeroPolicy, "random": RandomPolicy}
-EXTRAS = {"ppo": "train", "rllib": "train,rllib"}
+EXTRAS = {"ppo": "train", "residual": "train", "rllib": "train,rllib"}
 """The install extras each registered policy outside the core needs (rllib in a venv of its
 own: docs/rllib.md)."""
 

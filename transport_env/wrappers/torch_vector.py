@@ -1,6 +1,6 @@
 """The batched vector env as a TorchRL ``EnvBase``: one batch entry per robot, torch tensors on a device.
 
-``TorchVectorEnv`` runs K copies of one N on a ``TransportBatch`` (backend "c" or "warp")
+``TorchVectorEnv`` runs K copies of one N on a ``TransportBatch`` (backend "c") or ``WarpBatch`` ("warp")
 and speaks TorchRL: a batch of S = K N robots, one shared policy for all of them, as
 single-agent learners (TorchRL's PPO among them) expect. TorchRL's own ``GymWrapper``
 does not take ``TransportVectorEnv`` as it stands (gymnasium's reset infos differ from
@@ -38,7 +38,7 @@ from transport_env.env import ACTION_FIELDS
 from transport_env.errors import ConfigError, check_int_range
 from transport_env.observation import OBS_FIELDS, build_observations, sensor_noise
 from transport_env.physics import PayloadExtent
-from transport_env.vector import TransportBatch, hold_unstable
+from transport_env.vector import batch_class, hold_unstable
 
 _UNSTABLE = task.TERMINATION_CODES[task.UNSTABLE]
 
@@ -65,7 +65,7 @@ class TorchVectorEnv(EnvBase):
                  backend: str = "warp", warp_device: str | None = None,
                  device: str | torch.device | None = None, device_task: bool = False):
         extra = {"device": warp_device} if backend == "warp" else {}
-        self.batch = TransportBatch(scenario, n_robots, num_envs, seed=seed, backend=backend, **extra)
+        self.batch = batch_class(backend)(scenario, n_robots, num_envs, seed=seed, backend=backend, **extra)
         self.device_task = bool(device_task)
         if self.device_task:
             import warp as wp
