@@ -6,10 +6,11 @@ Slots. Every robot of every env copy is one VecEnv slot; all slots share one pol
 keep one N each (``transport_env.vector.assign_copies`` splits them over the N of
 ``ConfigSource.n_range`` in proportion to the scenario's draws), so
 ``num_envs = sum_k N_k``, every sample is a real robot and nothing is padded. Each slot
-observes a ``Box(7,)`` (9 with ``memory``; then, with ``critic``, the centralised critic's
-``agents.critic_features.CRITIC_FIELDS``, which only the value network reads) and acts
-with ``Box(-1, 1, (3,))``. All copies step in one process on ``mujoco.batch`` threads;
-there are no workers and no pipes.
+observes a ``Box(7,)``: the env's observation, then ``memory``'s two integrals, then, with
+``residual``, its own adaptive controller's action (``agents.residual.RESIDUAL_FIELDS``),
+and last, with ``critic``, the centralised critic's ``agents.critic_features.CRITIC_FIELDS``,
+which only the value network reads. It acts with ``Box(-1, 1, (3,))``. All copies step in
+one process on ``mujoco.batch`` threads; there are no workers and no pipes.
 
 Episode ends. All robots of a copy end together. On that step each of its slots' info
 has ``terminal_observation`` (its last observation; the returned one is already the next

@@ -8,15 +8,17 @@ suite is (training seeds x evaluation episodes), and the bootstrap resamples the
 within each episode and the episodes themselves (``task_bootstrap``). A policy with one
 seed (the controllers) then gets an interval over its episodes alone.
 
-    python -m agents.seed_stats results/report \
-        --group "PPO (3 seeds)=ppo,ppo:results/models/ppo_seed1.zip,ppo:results/models/ppo_seed2.zip" \
-        --group adaptive=adaptive --out docs/ppo_seeds.md
+    python -m agents.seed_stats results/report results/seeds/ppo_seed*/report \
+        --group "ppo (5 seeds)=ppo:results/models/ppo_seed0.zip,ppo:results/models/ppo_seed100.zip,..." \
+        --group adaptive=adaptive --out results/seeds/intervals.md
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import shlex
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,8 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     groups = dict(parse_group(g) for g in args.group)
     text = seed_report(args.reports, groups)
-    if args.out:
-        args.out.write_text(text)
+    if args.out:  # a results file names the command that wrote it, as transport compare's do
+        command = shlex.join(["python", "-m", "agents.seed_stats", *(sys.argv[1:] if argv is None else argv)])
+        args.out.write_text(f"Regenerate with:\n\n```\n{command}\n```\n\n{text}")
     else:
         print(text)
     return 0

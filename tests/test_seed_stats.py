@@ -64,6 +64,13 @@ def test_a_report_folder_becomes_one_table_per_suite(tmp_path, capsys):
     assert main([str(tmp_path / "one"), str(tmp_path / "two"), "--group", "A=a", "--group", "B=b2"]) == 0
     heavy = capsys.readouterr().out.split("### heavy")[1]
     assert "| B | 1 |" in heavy and "| A |" not in heavy
+    # Written to a file, the tables come under the command that wrote them.
+    out_file = tmp_path / "intervals.md"
+    assert main([str(tmp_path / "one"), "--group", "A=a", "--out", str(out_file)]) == 0
+    written = out_file.read_text()
+    assert written.startswith(f"Regenerate with:\n\n```\npython -m agents.seed_stats {tmp_path / 'one'} "
+                              f"--group A=a --out {out_file}\n```\n")
+    assert "| A | 1 | 6 |" in written
     with pytest.raises(ConfigError, match="no rows"):
         score_matrix({"a": {}}, ["missing"], "converged")
 

@@ -100,6 +100,8 @@ TEAM_STATE_FIELDS = ("payload_com", "payload_velocity", "payload_yaw_rate", "rob
 
 def _team_state(**arrays: np.ndarray) -> dict[str, np.ndarray]:
     return {name: arrays[name] for name in TEAM_STATE_FIELDS}
+
+
 _UNSTABLE = 1 + task.TERMINATION_REASONS.index(task.UNSTABLE)
 _WEIGHT_FIELDS = tuple(f.name for f in dataclasses.fields(RewardWeights))
 """Every ``RewardWeights`` field, so a field added there reaches copies with mixed weights."""
