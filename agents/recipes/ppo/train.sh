@@ -13,8 +13,7 @@
 # Selection rule: each seed's final model (no checkpoint picking); the shipped seed is the
 # one with the highest success on random-full 1000-1019 (transport compare --episodes 20
 # --seed 1000; disjoint from the report's seeds 0-29), ties broken by the lower median
-# speed error there. It picked seed 100, of the four seeds validated (seed 400 was
-# stopped at 2M for time; docs/training.md).
+# speed error there. It picked seed 100, of the five (docs/training.md).
 set -euo pipefail
 seed=${1:?usage: train.sh SEED [NTHREAD]}
 nthread=${2:-null}
