@@ -152,11 +152,12 @@ class BatchedVecEnv(VecEnv):
             obs = np.concatenate([obs, self._law_actions.astype(np.float32)], axis=1)
         return self._with_critic(obs, raw, self.venv.team_state() if self.critic else None)
 
-    def _with_critic(self, obs: np.ndarray, raw: np.ndarray, team: dict | None) -> np.ndarray:
+    def _with_critic(self, obs: np.ndarray, raw: np.ndarray, team: dict | None,
+                     internal: np.ndarray | None = None) -> np.ndarray:
         """``obs`` with the critic's features appended (``critic`` only)."""
         if not self.critic:
             return obs
-        return np.concatenate([obs, critic_features(team, raw, self._slot_copy)], axis=1)
+        return np.concatenate([obs, critic_features(team, raw, self._slot_copy, internal)], axis=1)
 
     def step_async(self, actions: np.ndarray) -> None:
         self._step_started = time.perf_counter()
@@ -173,12 +174,17 @@ class BatchedVecEnv(VecEnv):
         slots = np.flatnonzero(done)
         final = info.get("final_obs")
         team = self.venv.team_state() if self.venv.track_team_state else None
+        # Each team state's internal forces, once: the reward term and the critic share them.
+        internal = internal_final = None
+        if team is not None:
+            internal = internal_forces(team, self._slot_copy)
+            if slots.size:
+                internal_final = internal_forces(info["final_team_state"], self._slot_copy)
         if self.internal_force_weight > 0.0:
             # The step's force: for the copies that ended, their final state's.
-            ended = info["final_team_state"] if slots.size else team
-            force = internal_forces(team, self._slot_copy)
+            force = internal.copy()
             if slots.size:
-                force[slots] = internal_forces(ended, self._slot_copy)[slots]
+                force[slots] = internal_final[slots]
             # A blown-up copy's forces may be NaN; its step earns nothing anyway.
             penalty = -self.internal_force_weight * np.nan_to_num(force) / INTERNAL_FORCE_SCALE_N
             reward = reward + penalty
@@ -211,11 +217,12 @@ class BatchedVecEnv(VecEnv):
                 self._law.forget(slots)  # their next act_rows starts the new episode afresh
             self._law_actions = self._law.act_rows(raw)
             obs = np.concatenate([obs, self._law_actions.astype(np.float32)], axis=1)
-        obs = self._with_critic(obs, raw, team)
+        obs = self._with_critic(obs, raw, team, internal)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if slots.size:
             if self.critic:
-                ended = critic_features(info["final_team_state"], final, self._slot_copy)[slots]
+                ended = critic_features(info["final_team_state"], final, self._slot_copy,
+                                        internal_final)[slots]
                 terminal = np.concatenate([terminal, ended], axis=1)
             for j, s in enumerate(slots):
                 infos[s] = {"terminal_observation": terminal[j],

@@ -66,14 +66,18 @@ def internal_forces(team: dict[str, np.ndarray], slot_copy: np.ndarray) -> np.nd
     return internal[per_copy]
 
 
-def critic_features(team: dict[str, np.ndarray], obs: np.ndarray, slot_copy: np.ndarray) -> np.ndarray:
+def critic_features(team: dict[str, np.ndarray], obs: np.ndarray, slot_copy: np.ndarray,
+                    internal: np.ndarray | None = None) -> np.ndarray:
     """(S, len(CRITIC_FIELDS)) float32 features of every slot.
 
     Args:
         team: ``TransportVectorEnv.team_state()`` (or its ``final_team_state``), per slot.
         obs: (S, >= 7) the slots' observations (their arm angles enter the team's).
         slot_copy: (S,) the copy of each slot, ascending (``TransportVectorEnv.slot_copy``).
+        internal: ``internal_forces(team, slot_copy)``, where the caller has it already.
     """
+    if internal is None:
+        internal = internal_forces(team, slot_copy)
     heading = team["target_heading"]
     v_ref = np.maximum(team["target_speed"], V_REF_MIN)
     velocity = _to_target_frame(team["payload_velocity"], heading)
@@ -86,7 +90,7 @@ def critic_features(team: dict[str, np.ndarray], obs: np.ndarray, slot_copy: np.
     columns = [
         (velocity[:, 0] - team["target_speed"]) / v_ref, velocity[:, 1] / v_ref, team["payload_yaw_rate"],
         offset[:, 0] / OFFSET_SCALE_M, offset[:, 1] / OFFSET_SCALE_M, force[:, 0], force[:, 1],
-        internal_forces(team, slot_copy) / INTERNAL_FORCE_SCALE_N, size[per_copy] / TEAM_SIZE_SCALE,
+        internal / INTERNAL_FORCE_SCALE_N, size[per_copy] / TEAM_SIZE_SCALE,
         mean_arm[per_copy], max_arm[per_copy],
     ]
     out = np.stack(columns, axis=1)
