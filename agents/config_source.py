@@ -2,8 +2,8 @@
 
 It maps an episode seed to the config of that episode: a fixed scenario, a suite, or
 ``random_config`` over an N range, with optional duration, reward and target-speed
-overrides. ``agents.batched_vec_env`` (through ``transport_env.vector``) and
-``agents.rllib_env`` draw their episodes from it. It is a frozen dataclass of plain
+overrides. ``agents.sb3.vec_env`` (through ``transport_env.vector``) and
+``agents.rllib.env`` draw their episodes from it. It is a frozen dataclass of plain
 values, so it compares by value and pickles.
 """
 

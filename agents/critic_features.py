@@ -2,7 +2,7 @@
 
 Training only. The value function of an asymmetric actor-critic (MAPPO's centralised
 critic) may read what no robot observes, because it is discarded at execution: the actor
-still reads the robot's own observation and memory alone (``agents.networks``). These
+still reads the robot's own observation and memory alone (``agents.sb3.networks``). These
 features come from the vector env's ``team_state`` (``transport_env.vector``, the
 serial env's ``GlobalState`` for every slot) and are built so that they do not depend on
 the robots' numbering or on the world frame: vectors are rotated into the target frame

@@ -2,7 +2,7 @@
 
     python -m agents.curves RUN_DIR [RUN_DIR ...] OUT.png
 
-Reads the TensorBoard scalars SB3 and ``agents.callbacks`` wrote (``RUN_DIR/tb``) and the
+Reads the TensorBoard scalars SB3 and ``agents.sb3.callbacks`` wrote (``RUN_DIR/tb``) and the
 evaluations (``RUN_DIR/evaluations.jsonl``, with the reference policy's scores on the same
 episodes), and draws: the per-step reward and its named terms, the evaluation's success
 rate and mean speed error beside the reference's, and throughput.
@@ -64,7 +64,7 @@ def reward_per_step(scalars: dict[str, Series]) -> dict[str, Series]:
     """Each reward term per step: logged as such (``episode_terms_per_step/``), or for runs
     logged before that, the episode sums over the mean episode length."""
     out = {}
-    # RLlib runs (agents.rllib_train) logged the episode length under RLlib's own name.
+    # RLlib runs (agents.rllib.train) logged the episode length under RLlib's own name.
     length_tag = next((t for t in ("rollout/ep_len_mean", "rollout/episode_len_mean") if t in scalars), None)
     for name in REWARD_TERMS:
         if f"episode_terms_per_step/{name}" in scalars:

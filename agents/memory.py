@@ -27,7 +27,7 @@ steady error: a policy that settles with a leaky integral ``I`` holds the error
 ``I / time_constant_s`` (docs/training.md, "Why the recipe is what it is").
 
 ``VelocityErrorMemory`` holds that state for a batch of robots; the training env copies
-and ``agents.ppo_policy.PPOPolicy`` both use it, so a model sees the same features in
+and ``agents.sb3.policy.PPOPolicy`` both use it, so a model sees the same features in
 training and evaluation. A model records its ``MemorySpec`` in its policy kwargs.
 """
 
@@ -108,7 +108,7 @@ class MemorySpec:
 
 
 def recorded_memory(policy_kwargs: dict[str, Any]) -> MemorySpec | None:
-    """The ``MemorySpec`` a saved model's policy kwargs record (``agents.train.make_model``
+    """The ``MemorySpec`` a saved model's policy kwargs record (``agents.sb3.train.make_model``
     writes it into the features extractor's kwargs), or None for a memoryless model."""
     memory = policy_kwargs.get("features_extractor_kwargs", {}).get("memory")
     return None if memory is None else MemorySpec.from_dict(memory)

@@ -10,7 +10,7 @@ learned policy shared by all robots, whose output is clipped to [-1, 1], so ``al
 bounds the correction. Execution stays decentralised: a robot reads its own observation,
 runs its own controller and its own copy of ``pi``, and talks to no one.
 
-``pi`` is an SB3 PPO model trained on ``agents.batched_vec_env.BatchedVecEnv`` with
+``pi`` is an SB3 PPO model trained on ``agents.sb3.vec_env.BatchedVecEnv`` with
 ``residual`` set, which runs one controller over every slot at once
 (``AdaptiveController.act_rows``) and appends its actions to each slot's observation
 (``RESIDUAL_FIELDS``); the model records its ``ResidualSpec`` in its policy kwargs. Its
@@ -21,23 +21,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.ppo_policy import PPOPolicy, load_model
 from baselines.adaptive import AdaptiveController
 from transport_env.config import TransportConfig
-from transport_env.env import ACTION_FIELDS, TransportEnv
+from transport_env.env import ACTION_FIELDS
 from transport_env.errors import ConfigError, check_fields, check_range
 
 RESIDUAL_FIELDS = tuple(f"adaptive_{name}" for name in ACTION_FIELDS)
 """The adaptive controller's action, appended to the actor's input after the memory."""
-
-DEFAULT_RESIDUAL_MODEL = Path(__file__).resolve().parent / "models" / "residual.zip"
-"""The shipped residual model, which the spec ``residual`` alone loads."""
-
 
 @dataclass(frozen=True)
 class ResidualSpec:
@@ -84,37 +78,3 @@ def same_law(a: TransportConfig, b: TransportConfig) -> bool:
     def plain(c):
         return dataclasses.replace(c.robot, wheel_rolling_resistance=0.0), c.control_dt
     return plain(a) == plain(b)
-
-
-class ResidualPolicy:
-    """``transport_env.Policy``: each robot's adaptive action plus its learned correction."""
-
-    def __init__(self, model, env: TransportEnv):
-        self.spec = recorded_residual(model.policy_kwargs)
-        if self.spec is None:
-            raise ConfigError("residual: the model was not trained as a residual (no ResidualSpec in "
-                              "its policy kwargs); load it with ppo:PATH")
-        self.controller = law_controller(env.config)
-        self.learned = PPOPolicy(model)
-
-    @classmethod
-    def for_env(cls, env: TransportEnv, path: str | None = None) -> ResidualPolicy:
-        return cls(load_model(DEFAULT_RESIDUAL_MODEL if path is None else path), env)
-
-    def reset(self, seed: int | None = None) -> None:
-        self.controller.reset(seed)
-        self.learned.reset(seed)
-
-    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        adaptive = self.controller.act(observations)
-        agents = list(observations)
-        law = np.stack([adaptive[a] for a in agents])
-        correction = self.learned.act(observations, extra=law)
-        actions = self.spec.combine(law, np.stack([correction[a] for a in agents])).astype(np.float32)
-        return {a: actions[i] for i, a in enumerate(agents)}
-
-
-def acting_policy(model, env: TransportEnv):
-    """The policy a trained model acts as on ``env``: ``ResidualPolicy`` for a residual
-    model, else ``PPOPolicy`` (what training's evaluations run)."""
-    return ResidualPolicy(model, env) if recorded_residual(model.policy_kwargs) else PPOPolicy(model)

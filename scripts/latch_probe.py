@@ -20,7 +20,7 @@ import json
 
 import numpy as np
 
-from agents.ppo_policy import PPOPolicy
+from agents.sb3.policy import PPOPolicy
 from transport_env.benchmark.evaluation import run_episode
 from transport_env.benchmark.metrics import steady_window
 from transport_env.benchmark.scenarios import get_scenario

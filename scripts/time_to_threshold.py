@@ -3,7 +3,7 @@ reaches a threshold (the adaptive controller's), from the run's ``evaluations.js
 
 A run of several launches (``--resume``) restarts its clock at each launch; the launches
 are joined here (a launch's ``train_wall_s`` counts on from the last one's end).
-Evaluation time is excluded throughout (``agents.callbacks.EvaluationCallback``).
+Evaluation time is excluded throughout (``agents.sb3.callbacks.EvaluationCallback``).
 
     python scripts/time_to_threshold.py runs/ppo_seed0 runs/ppo_seed100 --threshold 0.9
 """

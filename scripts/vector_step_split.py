@@ -20,7 +20,8 @@ import time
 
 import numpy as np
 
-from agents.train import TrainConfig, make_vec_env
+from agents.sb3.train import make_vec_env
+from agents.train_config import TrainConfig
 from transport_env.vector import TransportBatch
 
 

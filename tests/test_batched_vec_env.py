@@ -8,9 +8,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from agents.batched_vec_env import BatchedVecEnv, ScaledReward  # noqa: E402
 from agents.config_source import ConfigSource  # noqa: E402
 from agents.memory import MemorySpec  # noqa: E402
+from agents.sb3.vec_env import BatchedVecEnv, ScaledReward  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
 from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.task import REWARD_TERMS  # noqa: E402

@@ -11,12 +11,13 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
 import torch as th  # noqa: E402
 
-from agents.batched_vec_env import BatchedVecEnv  # noqa: E402
 from agents.config_source import ConfigSource  # noqa: E402
 from agents.critic_features import CRITIC_FIELDS, INTERNAL_FORCE_SCALE_N, critic_features  # noqa: E402
 from agents.memory import MemorySpec  # noqa: E402
-from agents.ppo_policy import PPOPolicy, load_model  # noqa: E402
-from agents.train import TrainConfig, train  # noqa: E402
+from agents.sb3.policy import PPOPolicy, load_model  # noqa: E402
+from agents.sb3.train import train  # noqa: E402
+from agents.sb3.vec_env import BatchedVecEnv  # noqa: E402
+from agents.train_config import TrainConfig  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402
 

@@ -23,6 +23,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import transport_env
+from agents.train_config import TrainConfig
 from transport_env import ActionError, ConfigError, TransportConfig
 from transport_env.benchmark.registry import load_policy
 from transport_env.benchmark.scenarios import SCENARIOS, get_scenario
@@ -250,7 +251,7 @@ def test_scenario_names_resolve_or_are_refused(name):
 
 
 SAFE_MODULES = ["transport_env.policy", "transport_env.config", "baselines.adaptive", "math", "builtins",
-                "json", "transport_env", "agents.ppo_policy"]
+                "json", "transport_env", "agents.sb3.policy"]
 policy_specs = st.one_of(
     st.text(max_size=12).filter(lambda s: ":" not in s),
     st.builds(lambda n, a: f"{n}:{a}", st.sampled_from(["adaptive", "calibrated", "fixed-gain", "naive",
@@ -325,8 +326,7 @@ def test_cli_arguments_run_or_exit_2(capsys, argv):
 
 
 train_fields = st.dictionaries(
-    st.sampled_from([f.name for f in dataclasses.fields(__import__("agents.train").train.TrainConfig)]
-                    + ["bogus"]),
+    st.sampled_from([f.name for f in dataclasses.fields(TrainConfig)] + ["bogus"]),
     st.one_of(hostile, st.sampled_from([[2, 8], [8, 2], [0, 3], [2.5, 3], 64, [64, 64], [], "random",
                                         [["speed", 1.0]], {"speed": 2.0}])),
     max_size=3,
@@ -341,7 +341,7 @@ train_fields = st.dictionaries(
 @given(train_fields)
 @FUZZ
 def test_train_config_accepts_or_names_the_field(data):
-    from agents.train import TrainConfig
+    from agents.train_config import TrainConfig
 
     names = {f.name for f in dataclasses.fields(TrainConfig)} | set(FIELD_NAMES) | {"TrainConfig"}
     try:

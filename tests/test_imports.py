@@ -122,3 +122,21 @@ def test_from_import_resolves_to_the_submodule():
 def test_no_import_cycle():
     cycles = find_cycles(import_graph(module_files()))
     assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(cycle) for cycle in cycles)
+
+
+def test_each_engine_is_one_folder():
+    """``agents`` by engine: the modules beside ``agents/sb3/`` and ``agents/rllib/`` import
+    neither, and neither engine imports the other, so an engine's extra is all it needs."""
+    graph = import_graph(module_files())
+    engines = ("agents.sb3", "agents.rllib")
+
+    def engine(module: str) -> str | None:
+        return next((e for e in engines if module == e or module.startswith(e + ".")), None)
+
+    assert graph["agents.sb3.train"] & {"agents.sb3.vec_env", "agents.train_config"}  # the graph sees agents
+    crossings = sorted(
+        f"{module} -> {target}"
+        for module, targets in graph.items() if module.startswith("agents.")
+        for target in targets if engine(target) not in (None, engine(module))
+    )
+    assert not crossings, "imports across engines or from a shared module into one:\n" + "\n".join(crossings)

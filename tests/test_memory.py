@@ -10,11 +10,12 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 
-from agents.batched_vec_env import BatchedVecEnv  # noqa: E402
 from agents.config_source import ConfigSource  # noqa: E402
 from agents.memory import MEMORY_FIELDS, MemorySpec, VelocityErrorMemory  # noqa: E402
-from agents.ppo_policy import PPOPolicy, load_model  # noqa: E402
-from agents.train import TrainConfig, make_model, make_vec_env, train, warm_start  # noqa: E402
+from agents.sb3.policy import PPOPolicy, load_model  # noqa: E402
+from agents.sb3.train import make_model, make_vec_env, train, warm_start  # noqa: E402
+from agents.sb3.vec_env import BatchedVecEnv  # noqa: E402
+from agents.train_config import TrainConfig  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
 from transport_env.errors import ConfigError  # noqa: E402
 from transport_env.observation import OBS_FIELDS, OBS_INDEX  # noqa: E402

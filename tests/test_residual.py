@@ -10,12 +10,14 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 import torch as th  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 
-from agents.batched_vec_env import BatchedVecEnv  # noqa: E402
 from agents.config_source import ConfigSource  # noqa: E402
 from agents.memory import MemorySpec  # noqa: E402
-from agents.ppo_policy import PPOPolicy, load_model  # noqa: E402
-from agents.residual import RESIDUAL_FIELDS, ResidualPolicy, ResidualSpec  # noqa: E402
-from agents.train import TrainConfig, train  # noqa: E402
+from agents.residual import RESIDUAL_FIELDS, ResidualSpec  # noqa: E402
+from agents.sb3.policy import PPOPolicy, load_model  # noqa: E402
+from agents.sb3.residual_policy import ResidualPolicy  # noqa: E402
+from agents.sb3.train import train  # noqa: E402
+from agents.sb3.vec_env import BatchedVecEnv  # noqa: E402
+from agents.train_config import TrainConfig  # noqa: E402
 from baselines.adaptive import AdaptiveController  # noqa: E402
 from transport_env.benchmark.evaluation import run_episode  # noqa: E402
 from transport_env.benchmark.registry import load_policy  # noqa: E402
@@ -103,7 +105,7 @@ def test_specs_and_loading_are_checked(residual_model):
 
 
 def test_the_shipped_residual_loads_by_name_and_runs_at_an_unseen_n():
-    from agents.residual import DEFAULT_RESIDUAL_MODEL
+    from agents.sb3.residual_policy import DEFAULT_RESIDUAL_MODEL
     from transport_env.config import TransportConfig
 
     assert DEFAULT_RESIDUAL_MODEL.is_file()

@@ -21,8 +21,8 @@ import pytest
 
 pytest.importorskip("ray.rllib", reason="needs the rllib extra (pip install -e '.[rllib]' in its own venv)")
 
-from agents.rllib_env import TransportMultiAgentEnv, reward_terms, termination_name  # noqa: E402
-from agents.train import TrainConfig  # noqa: E402
+from agents.rllib.env import TransportMultiAgentEnv, reward_terms, termination_name  # noqa: E402
+from agents.train_config import TrainConfig  # noqa: E402
 from transport_env.config import TransportConfig  # noqa: E402
 from transport_env.task import REWARD_TERMS  # noqa: E402
 
@@ -141,7 +141,7 @@ def test_reward_scale_and_observation_scaling():
                                      "scale_observations": True})
     o1, _ = base.reset(seed=3)
     o2, _ = scaled.reset(seed=3)
-    from agents.rllib_env import obs_scale
+    from agents.rllib.env import obs_scale
 
     np.testing.assert_allclose(o2["robot_0"], o1["robot_0"] / obs_scale(), rtol=1e-6)
     act = {a: np.full(3, 0.3, np.float32) for a in base.agents}
@@ -151,7 +151,7 @@ def test_reward_scale_and_observation_scaling():
 
 
 def test_unsupported_train_settings_are_refused():
-    from agents.rllib_train import RLlibSettings, check_supported
+    from agents.rllib.train import RLlibSettings, check_supported
     from transport_env.errors import ConfigError
 
     with pytest.raises(ConfigError, match="memory"):
@@ -175,7 +175,7 @@ def local_ray():
 @needs_netns
 def test_two_train_iterations_with_one_shared_policy_and_variable_n(local_ray):
     """Issue 13's RLlib check, through the project's adapter; N varies within the run."""
-    from agents.rllib_train import MODULE_ID, RLlibSettings, agent_steps, build_config
+    from agents.rllib.train import MODULE_ID, RLlibSettings, agent_steps, build_config
 
     cfg = TrainConfig(n_range=(2, 4), duration_s=0.2, n_envs=4, n_steps=20, batch_size=40, n_epochs=1)
     algo = build_config(cfg, RLlibSettings(num_env_runners=1, envs_per_runner=2).resolved(cfg)).build_algo()
@@ -212,7 +212,7 @@ def _evaluations(path: Path) -> list[dict]:
 
 @needs_netns
 def test_smoke_writes_a_checkpoint_that_evaluate_and_the_policy_loader_take(smoke_run, tmp_path):
-    from agents.rllib_policy import RLlibPolicy
+    from agents.rllib.policy import RLlibPolicy
     from transport_env.benchmark.evaluation import evaluate, summary
     from transport_env.benchmark.registry import load_policy
     from transport_env.cli import main
@@ -269,7 +269,7 @@ def test_resume_continues_the_timestep_count_and_reproduces_the_first_evaluation
 def test_a_resume_already_at_total_timesteps_is_refused_and_records_nothing(smoke_run, tmp_path):
     import shutil
 
-    from agents.rllib_train import train_rllib
+    from agents.rllib.train import train_rllib
     from transport_env.errors import ConfigError
 
     last = max(smoke_run.glob("checkpoints/rllib_*_steps"), key=lambda p: int(p.name.split("_")[1]))
@@ -288,7 +288,7 @@ def test_placement_is_reported_unknown_when_the_state_api_does_not_answer(monkey
     import ray.util.state
     from ray.util.state.exception import ServerUnavailable
 
-    from agents import rllib_train
+    from agents.rllib import train as rllib_train
 
     def unavailable(*args, **kwargs):
         raise ServerUnavailable("Failed to make request to http://127.0.0.1:8265/api/v0/actors")

@@ -16,8 +16,9 @@ pytestmark = pytest.mark.filterwarnings("ignore:rich is experimental")
 from stable_baselines3 import PPO  # noqa: E402
 
 from agents.config_source import ConfigSource  # noqa: E402
-from agents.ppo_policy import PPOPolicy  # noqa: E402
-from agents.train import TrainConfig, train  # noqa: E402
+from agents.sb3.policy import PPOPolicy  # noqa: E402
+from agents.sb3.train import train  # noqa: E402
+from agents.train_config import TrainConfig  # noqa: E402
 from transport_env.benchmark.evaluation import run_episode  # noqa: E402
 from transport_env.cli import main  # noqa: E402
 from transport_env.env import TransportEnv  # noqa: E402
@@ -147,7 +148,7 @@ def test_the_bar_of_batches_that_pass_the_total_ends_at_the_count_trained():
 
     from tqdm import tqdm
 
-    from agents.callbacks import advance
+    from agents.progress import advance
 
     with tqdm(total=384, initial=0, file=io.StringIO()) as bar:  # a disabled bar counts nothing
         seen = []
@@ -228,8 +229,8 @@ def test_the_package_ships_two_models_and_ppo_alone_loads_one():
     """The spec ``ppo`` with no path is the shipped model, and it runs out of the box at an
     N it was never trained on (it builds its memory inputs itself); ``residual`` is the
     other."""
-    from agents.ppo_policy import DEFAULT_MODEL
-    from agents.residual import DEFAULT_RESIDUAL_MODEL
+    from agents.sb3.policy import DEFAULT_MODEL
+    from agents.sb3.residual_policy import DEFAULT_RESIDUAL_MODEL
     from transport_env.benchmark.registry import load_policy
     from transport_env.config import TransportConfig
 
@@ -243,6 +244,42 @@ def test_the_package_ships_two_models_and_ppo_alone_loads_one():
     assert np.abs(actions).max() > 0.1  # it drives
     same = run_episode(load_policy(f"ppo:{MODELS / 'ppo.zip'}"), config, seed=0)
     np.testing.assert_array_equal(same.trajectory.actions, actions)  # ppo:PATH is the same file
+
+
+def test_a_model_pickled_under_the_pre_engine_module_path_loads(tmp_path):
+    """Zips saved before agents/ was laid out by engine pickle their classes as
+    ``agents.networks``; they load, to the same network, through the alias that
+    ``agents.sb3.networks`` leaves for them."""
+    import base64
+    import pickle
+    import zipfile
+
+    from agents.sb3.networks import TeamCriticPolicy
+    from agents.sb3.policy import DEFAULT_MODEL, load_model
+
+    old = tmp_path / "old_path.zip"
+    with zipfile.ZipFile(DEFAULT_MODEL) as src, zipfile.ZipFile(old, "w") as dst:
+        for info in src.infolist():
+            member = src.read(info.filename)
+            if info.filename == "data":
+                data = json.loads(member)
+                for key in ("policy_class", "policy_kwargs"):
+                    value = pickle.loads(base64.b64decode(data[key][":serialized:"]))
+                    # Protocol 2 names a class as text (module, newline, name).
+                    raw = pickle.dumps(value, protocol=2).replace(b"agents.sb3.networks\n",
+                                                                 b"agents.networks\n")
+                    assert b"agents.networks\n" in raw
+                    data[key][":serialized:"] = base64.b64encode(raw).decode()
+                member = json.dumps(data).encode()
+            dst.writestr(info, member)
+    model, shipped = load_model(old), load_model(DEFAULT_MODEL)
+    assert type(model.policy) is TeamCriticPolicy
+    extractor = "features_extractor_class"
+    assert model.policy_kwargs[extractor] is shipped.policy_kwargs[extractor]
+    ours, theirs = model.policy.state_dict(), shipped.policy.state_dict()
+    assert ours.keys() == theirs.keys()
+    for name in ours:
+        assert np.array_equal(ours[name].numpy(), theirs[name].numpy()), name
 
 
 def test_every_shipped_recipe_is_a_valid_train_config():

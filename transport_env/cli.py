@@ -309,14 +309,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     # Imported here, not at the top: transport_env never imports agents (or torch) unless
     # training is asked for.
     try:
-        from agents.train import config_from_cli, run_from_cli
+        from agents.sb3.train import run_from_cli
+        from agents.train_config import config_from_cli
     except ImportError as exc:
         print(f"transport train needs the train extra (pip install -e '.[train]'): {exc}", file=sys.stderr)
         return 2
     cfg = config_from_cli(args)
     if args.engine == "rllib":
         try:
-            from agents.rllib_train import run_from_cli
+            from agents.rllib.train import run_from_cli
         except ImportError as exc:
             raise ConfigError(f"--engine rllib needs the rllib extra (pip install -e '.[rllib]', in "
                               f"its own venv: ray pins gymnasium 1.2.2): {exc}") from exc
@@ -428,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_soak)
 
     p = sub.add_parser("train", help="train a shared PPO policy (needs the train extra)")
-    p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train.TrainConfig)")
+    p.add_argument("--config", help="TrainConfig JSON file (fields of agents.train_config.TrainConfig)")
     p.add_argument("--out", type=_out_dir, help="output folder (default runs/ppo)")
     p.add_argument("--timesteps", type=int, help="total timesteps from the run's start (slot steps; "
                    "agent steps with --engine rllib)")

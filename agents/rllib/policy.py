@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from agents.rllib_env import OBS_SCALE_KEY, obs_scale
+from agents.rllib.env import OBS_SCALE_KEY, obs_scale
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
 MODULE_ID = "shared"
-"""The one RLModule every robot maps to (``agents.rllib_train.policy_mapping``)."""
+"""The one RLModule every robot maps to (``agents.rllib.train.policy_mapping``)."""
 
 MODULE_PATH = Path("learner_group", "learner", "rl_module", MODULE_ID)
 META_FILE = "transport_rllib.json"

@@ -6,7 +6,7 @@ observations into one batch and makes one deterministic ``predict`` call. The
 observation is local and fixed-size, so a model trained at one N runs at any other. A
 model trained with memory (``agents.memory``; its policy kwargs carry the ``MemorySpec``)
 gets each robot's velocity-error integrals appended, built here exactly as in training.
-A model trained with the team critic (``agents.networks.TeamCriticPolicy``) takes the
+A model trained with the team critic (``agents.sb3.networks.TeamCriticPolicy``) takes the
 critic's columns after those; its actor never reads them, so they are passed as zeros.
 """
 
@@ -24,10 +24,11 @@ from stable_baselines3 import PPO
 
 from agents.critic_features import CRITIC_FIELDS
 from agents.memory import MemorySpec, VelocityErrorMemory, memory_space, recorded_memory
+from agents.sb3 import networks  # noqa: F401  (imported for its alias: zips pickled under agents.networks load)
 from transport_env.env import TransportEnv
 from transport_env.errors import ConfigError
 
-DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "ppo.zip"
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "ppo.zip"
 """The shipped model, which the spec ``ppo`` alone loads (its recipe: agents/recipes/ppo/)."""
 
 SB3_MEMBERS = ("data", "policy.pth")

@@ -24,8 +24,9 @@ shuffled list. It also cannot change N between episodes. This adapter:
     transport_config: a ``TransportConfig`` or its dict: every episode uses it;
     seed: used when RLlib does not seed the first reset;
     reward_scale: factor on the reward RLlib learns from (default 1);
-    scale_observations: divide each observation field by ``OBS_SCALE`` (the SB3 engine's
-        fixed scaling, kept inside its network; RLlib's default module has no such layer);
+    scale_observations: divide each observation field by ``OBS_SCALE`` (``agents.input_scale``:
+        the SB3 engine's fixed scaling, kept inside its network; RLlib's default module has no
+        such layer);
     render_mode: None or "rgb_array".
 
 Episode seeds: the seed of a ``reset(seed=s)`` restarts the env's stream of episode seeds
@@ -45,6 +46,7 @@ from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from agents.config_source import ConfigSource
+from agents.input_scale import OBS_SCALE
 from transport_env import task
 from transport_env.config import TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
@@ -58,9 +60,7 @@ OBS_SCALE_KEY = "scale_observations"
 
 
 def obs_scale() -> np.ndarray:
-    """Divisors of the observation fields, in ``OBS_FIELDS`` order (``agents.networks``)."""
-    from agents.networks import OBS_SCALE
-
+    """Divisors of the observation fields, in ``OBS_FIELDS`` order (``agents.sb3.networks``)."""
     return np.array([OBS_SCALE[name] for name in OBS_FIELDS], dtype=np.float32)
 
 

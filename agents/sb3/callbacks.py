@@ -1,4 +1,4 @@
-"""SB3 callbacks for ``agents.train``: reward-term logging, evaluation, time accounting,
+"""SB3 callbacks for ``agents.sb3.train``: reward-term logging, evaluation, time accounting,
 the progress bar (whose ``advance`` the RLlib engine shares)."""
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.batched_vec_env import BatchedVecEnv
-from agents.residual import acting_policy
+from agents.progress import advance
+from agents.sb3.residual_policy import acting_policy
+from agents.sb3.vec_env import BatchedVecEnv
 from transport_env.benchmark.evaluation import EpisodeResult, evaluate, summary
 from transport_env.config import TransportConfig
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
@@ -153,16 +154,6 @@ class EvaluationCallback(BaseCallback):
                "episodes": [r.metrics.as_dict() for r in results]}
         with self.log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
-
-
-def advance(bar, trained: int) -> None:
-    """Move the tqdm ``bar`` to ``trained`` timesteps (counted as its ``initial`` was).
-    Training runs whole batches (an SB3 rollout, an RLlib iteration), so the last may end
-    past the total asked for: the total is then raised to the count trained, so that the
-    bar shows what was trained and never counts past its total."""
-    if trained > bar.total:
-        bar.total = trained
-    bar.update(trained - bar.n)
 
 
 class ProgressCallback(BaseCallback):

@@ -19,7 +19,7 @@ with the critic's columns left at zero, which the actor never reads.
 
 from __future__ import annotations
 
-from types import MappingProxyType
+import sys
 
 import numpy as np
 import torch as th
@@ -29,30 +29,16 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from agents.critic_features import CRITIC_FIELDS
+from agents.input_scale import MEMORY_SCALE, OBS_SCALE
 from agents.memory import MEMORY_FIELDS, MemorySpec
 from agents.residual import RESIDUAL_FIELDS
 from transport_env.errors import ConfigError
 from transport_env.observation import OBS_FIELDS
 
-OBS_SCALE = MappingProxyType({
-    "cos_heading": 1.0,
-    "sin_heading": 1.0,
-    # Typical magnitudes under the reference controller on random-medium episodes
-    # (95th percentiles: |yaw rate| 1-4 rad/s, |speed| 0.1-0.4 m/s, |arm rate| 1-4 rad/s).
-    "yaw_rate": 2.0,
-    "forward_speed": 0.25,
-    "arm_angle": 1.0,  # rad; the arm range is +-1.41
-    "arm_rate": 2.0,
-    "target_speed": 0.25,  # m/s; targets are 0-0.5
-})
-"""Divisor of each observation field, by name."""
-
-
-MEMORY_SCALE = 0.5
-"""Divisor of the memory fields (``agents.memory``), s: a 1.5% bias held for the 20 s
-time constant integrates to 0.3 s, a sample at the 10% band edge to at most 2 s. A pure
-integral (no leak) can reach the clip, +-2 s (4 after scaling); the policies trained so
-far rest near 0.25 s."""
+# A model zip pickles its policy and extractor classes by module path, and models saved
+# before agents/ was laid out by engine name this module ``agents.networks``: the alias
+# lets PPO.load find their classes here.
+sys.modules.setdefault("agents.networks", sys.modules[__name__])
 
 
 class ScaledObservation(BaseFeaturesExtractor):
@@ -64,7 +50,7 @@ class ScaledObservation(BaseFeaturesExtractor):
     (``agents.residual``); ``critic``: they carry the critic's fields last
     (``agents.critic_features``). Those two are O(1) already: scale 1. All are kept in the
     saved policy kwargs, so a loaded model says which features it needs
-    (``agents.ppo_policy`` reads them)."""
+    (``agents.sb3.policy`` reads them)."""
 
     def __init__(self, observation_space: spaces.Box, memory: dict | None = None, critic: bool = False,
                  residual: dict | None = None):

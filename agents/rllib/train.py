@@ -1,7 +1,7 @@
 """``transport train --engine rllib``: PPO on Ray RLlib's new API stack, one shared policy.
 
 ``train_rllib(cfg, RLlibSettings(...))`` trains the same task as the SB3 engine
-(``agents.train``) from the same ``TrainConfig``, on ``agents.rllib_env.TransportMultiAgentEnv``
+(``agents.sb3.train``) from the same ``TrainConfig``, on ``agents.rllib.env.TransportMultiAgentEnv``
 with every robot mapped to one RLModule (``"shared"``), and writes into ``cfg.out_dir``:
 
     train_config.json, rllib_settings.json   the run's config (one more pair per resume)
@@ -53,10 +53,10 @@ import numpy as np
 import torch as th
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
-from agents.callbacks import advance
-from agents.rllib_env import OBS_SCALE_KEY, TransportMultiAgentEnv, termination_name
-from agents.rllib_policy import META_FILE, MODULE_ID, RLlibPolicy
-from agents.train import TrainConfig, TrainResult, derived_seed
+from agents.progress import advance
+from agents.rllib.env import OBS_SCALE_KEY, TransportMultiAgentEnv, termination_name
+from agents.rllib.policy import META_FILE, MODULE_ID, RLlibPolicy
+from agents.train_config import TrainConfig, TrainResult, derived_seed
 from transport_env.benchmark.evaluation import evaluate, summary
 from transport_env.errors import ConfigError
 from transport_env.task import REWARD_TERMS, TERMINATION_REASONS
@@ -442,7 +442,8 @@ def _restored_timesteps(algo) -> int:
 
 
 def run_from_cli(args, cfg: TrainConfig) -> int:
-    """``transport train --engine rllib`` with a ``TrainConfig`` built by ``agents.train.config_from_cli``."""
+    """``transport train --engine rllib`` with the ``TrainConfig`` of
+    ``agents.train_config.config_from_cli``."""
     settings = RLlibSettings(num_env_runners=args.num_env_runners, envs_per_runner=args.envs_per_runner,
                              num_learners=args.num_learners or 0, address=args.address)
     if args.smoke:
