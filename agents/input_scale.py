@@ -5,7 +5,12 @@ brings every observation field and memory integral to order one. Both engines ap
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from types import MappingProxyType
+
+import numpy as np
+
+from agents.memory import MEMORY_FIELDS
 
 OBS_SCALE = MappingProxyType({
     "cos_heading": 1.0,
@@ -26,3 +31,11 @@ MEMORY_SCALE = 0.5
 time constant integrates to 0.3 s, a sample at the 10% band edge to at most 2 s. A pure
 integral (no leak) can reach the clip, +-2 s (4 after scaling); the policies trained so
 far rest near 0.25 s."""
+
+
+def divisors(names: Iterable[str]) -> np.ndarray:
+    """The divisor of each named input, in order: ``OBS_SCALE`` for an observation field,
+    ``MEMORY_SCALE`` for a memory field, 1 for the rest (the residual's and the critic's
+    inputs, O(1) already)."""
+    return np.array([OBS_SCALE.get(name, MEMORY_SCALE if name in MEMORY_FIELDS else 1.0) for name in names],
+                    dtype=np.float32)

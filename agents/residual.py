@@ -33,6 +33,7 @@ from transport_env.errors import ConfigError, check_fields, check_range
 RESIDUAL_FIELDS = tuple(f"adaptive_{name}" for name in ACTION_FIELDS)
 """The adaptive controller's action, appended to the actor's input after the memory."""
 
+
 @dataclass(frozen=True)
 class ResidualSpec:
     """How a residual policy's correction enters (module docstring).

@@ -46,7 +46,7 @@ from gymnasium import spaces
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from agents.config_source import ConfigSource
-from agents.input_scale import OBS_SCALE
+from agents.input_scale import divisors
 from transport_env import task
 from transport_env.config import TransportConfig
 from transport_env.env import ACTION_FIELDS, TransportEnv
@@ -60,8 +60,8 @@ OBS_SCALE_KEY = "scale_observations"
 
 
 def obs_scale() -> np.ndarray:
-    """Divisors of the observation fields, in ``OBS_FIELDS`` order (``agents.sb3.networks``)."""
-    return np.array([OBS_SCALE[name] for name in OBS_FIELDS], dtype=np.float32)
+    """Divisors of the observation fields, in ``OBS_FIELDS`` order (``agents.input_scale``)."""
+    return divisors(OBS_FIELDS)
 
 
 def reward_terms(info: dict[str, Any]) -> dict[str, float]:

@@ -1,5 +1,5 @@
 """SB3 callbacks for ``agents.sb3.train``: reward-term logging, evaluation, time accounting,
-the progress bar (whose ``advance`` the RLlib engine shares)."""
+the progress bar (moved by ``agents.progress.advance``, as the RLlib engine's is)."""
 
 from __future__ import annotations
 

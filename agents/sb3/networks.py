@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
@@ -29,7 +28,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from agents.critic_features import CRITIC_FIELDS
-from agents.input_scale import MEMORY_SCALE, OBS_SCALE
+from agents.input_scale import divisors
 from agents.memory import MEMORY_FIELDS, MemorySpec
 from agents.residual import RESIDUAL_FIELDS
 from transport_env.errors import ConfigError
@@ -61,9 +60,7 @@ class ScaledObservation(BaseFeaturesExtractor):
             raise ConfigError(f"expected observations of shape ({len(names)},) ({', '.join(names)}), "
                              f"got {observation_space.shape}")
         self.memory = None if memory is None else MemorySpec.from_dict(memory)
-        scale = np.array([OBS_SCALE.get(name, MEMORY_SCALE if name in MEMORY_FIELDS else 1.0)
-                          for name in names], dtype=np.float32)
-        self.register_buffer("inv_scale", th.as_tensor(1.0 / scale))
+        self.register_buffer("inv_scale", th.as_tensor(1.0 / divisors(names)))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         return observations * self.inv_scale

@@ -16,7 +16,6 @@ DEFAULT_RESIDUAL_MODEL = Path(__file__).resolve().parents[1] / "models" / "resid
 """The shipped residual model, which the spec ``residual`` alone loads."""
 
 
-
 class ResidualPolicy:
     """``transport_env.Policy``: each robot's adaptive action plus its learned correction."""
 
